@@ -1,0 +1,91 @@
+"""Networks shared by every agent: MLPs, the tanh-Gaussian actor, twin Q critics."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+def mlp(in_dim: int, out_dim: int, hidden: Sequence[int], activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+    """``Linear -> act`` for each hidden width, then a final ``Linear`` to ``out_dim``."""
+    layers: list[nn.Module] = []
+    last = in_dim
+    for width in hidden:
+        layers += [nn.Linear(last, width), activation()]
+        last = width
+    layers.append(nn.Linear(last, out_dim))
+    return nn.Sequential(*layers)
+
+
+def tanh_log_det_jacobian(pre_tanh: torch.Tensor) -> torch.Tensor:
+    """``log(1 - tanh(u)^2)`` per element, computed stably as ``2(log 2 - u - softplus(-2u))``."""
+    return 2.0 * (math.log(2.0) - pre_tanh - F.softplus(-2.0 * pre_tanh))
+
+
+def gaussian_log_prob(x: torch.Tensor, loc: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Log density of a diagonal Gaussian, summed over the last dimension."""
+    z = (x - loc) * torch.exp(-log_std)
+    return (-0.5 * z.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+class TanhGaussianActor(nn.Module):
+    """SAC's policy: ``a = tanh(u)``, ``u ~ N(loc(s), exp(log_std(s)))``.
+
+    ``log_std`` is squashed smoothly into ``log_std_bounds`` (as PEBBLE's actor does).
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int] = (256, 256, 256),
+        log_std_bounds: tuple[float, float] = (-5.0, 2.0),
+    ) -> None:
+        super().__init__()
+        if not hidden:
+            raise ValueError("the actor needs at least one hidden layer")
+        self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.log_std_bounds = (float(log_std_bounds[0]), float(log_std_bounds[1]))
+        self.trunk = mlp(obs_dim, hidden[-1], hidden[:-1])
+        self.trunk.append(nn.ReLU())
+        self.mean = nn.Linear(hidden[-1], act_dim)
+        self.log_std = nn.Linear(hidden[-1], act_dim)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pre-tanh Gaussian parameters ``(loc, log_std)``."""
+        h = self.trunk(obs)
+        low, high = self.log_std_bounds
+        log_std = low + 0.5 * (high - low) * (torch.tanh(self.log_std(h)) + 1.0)
+        return self.mean(h), log_std
+
+    def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+        """The mean action ``tanh(loc(s))``."""
+        loc, _ = self(obs)
+        return torch.tanh(loc)
+
+    def sample(
+        self, obs: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """A reparameterised action and its log-probability (tanh correction included)."""
+        loc, log_std = self(obs)
+        noise = torch.randn(loc.shape, generator=generator, device=loc.device, dtype=loc.dtype)
+        pre = loc + noise * log_std.exp()
+        log_prob = gaussian_log_prob(pre, loc, log_std) - tanh_log_det_jacobian(pre).sum(-1)
+        return torch.tanh(pre), log_prob
+
+
+class TwinQ(nn.Module):
+    """Two independent Q networks on ``(s, a)``; SAC uses their minimum."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256, 256)) -> None:
+        super().__init__()
+        self.q1 = mlp(obs_dim + act_dim, 1, hidden)
+        self.q2 = mlp(obs_dim + act_dim, 1, hidden)
+
+    def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = torch.cat([obs, act], dim=-1)
+        return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)

@@ -1,0 +1,20 @@
+"""Environments and scenarios: Meta-World tasks, target behaviours, the scenario registry."""
+
+from battle.envs.metaworld import OPPOSITE, TASKS, make_metaworld_env, task_success
+from battle.envs.scenarios import (
+    Scenario,
+    available_scenarios,
+    make_scenario,
+    register_scenario,
+)
+
+__all__ = [
+    "OPPOSITE",
+    "TASKS",
+    "Scenario",
+    "available_scenarios",
+    "make_metaworld_env",
+    "make_scenario",
+    "register_scenario",
+    "task_success",
+]

@@ -1,0 +1,210 @@
+"""The eight Meta-World 3.x tasks of the paper, with explicit goal visibility and seeding.
+
+Observations are 39 floats: hand xyz, gripper opening, object pose (14, zero padded), the
+previous step's 18 values and the goal xyz. With ``goal_visible=False`` (the default, as in
+the authors' setting) the last three are zeroed. Episodes last 500 steps and never
+terminate early; a task's success is a per-step predicate of the simulator state.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from battle.errors import BattleError
+
+TASKS: tuple[str, ...] = (
+    "door-lock",
+    "door-unlock",
+    "drawer-open",
+    "drawer-close",
+    "faucet-open",
+    "faucet-close",
+    "window-open",
+    "window-close",
+)
+"""The paper's eight tasks (Meta-World names without the ``-v3`` suffix)."""
+
+OPPOSITE: dict[str, str] = {
+    "door-lock": "door-unlock",
+    "door-unlock": "door-lock",
+    "drawer-open": "drawer-close",
+    "drawer-close": "drawer-open",
+    "faucet-open": "faucet-close",
+    "faucet-close": "faucet-open",
+    "window-open": "window-close",
+    "window-close": "window-open",
+}
+"""Each task's opposite behaviour (same scene, same XML)."""
+
+EPISODE_LENGTH = 500
+OBS_DIM = 39
+ACT_DIM = 4
+GOAL_SLICE = slice(36, 39)
+
+
+def check_task(task: str) -> str:
+    """Return ``task`` (``-v3`` suffix allowed) or raise naming the valid tasks."""
+    name = task.removesuffix("-v3")
+    if name not in TASKS:
+        raise BattleError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
+    return name
+
+
+class GoalVisibility(gym.ObservationWrapper):  # type: ignore[type-arg]
+    """Zero the goal coordinates of the observation unless ``visible``."""
+
+    def __init__(self, env: gym.Env, visible: bool) -> None:  # type: ignore[type-arg]
+        super().__init__(env)
+        self.visible = visible
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        obs = np.asarray(observation, dtype=np.float64).copy()
+        if not self.visible:
+            obs[GOAL_SLICE] = 0.0
+        return obs
+
+
+class FiniteCheck(gym.Wrapper):  # type: ignore[type-arg]
+    """Raise a clear error as soon as an observation or reward is not finite."""
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        _check_finite(obs, "observation after reset")
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        _check_finite(obs, "observation")
+        _check_finite(np.asarray(reward), "reward")
+        return obs, reward, terminated, truncated, info
+
+
+def _check_finite(value: Any, what: str) -> None:
+    if not np.all(np.isfinite(value)):
+        raise BattleError(f"non-finite {what} from the environment: {value}")
+
+
+def make_metaworld_env(
+    task: str,
+    seed: int,
+    goal_visible: bool = False,
+    render_mode: str | None = None,
+    camera_name: str | None = None,
+    width: int = 160,
+    height: int = 160,
+) -> gym.Env:  # type: ignore[type-arg]
+    """Build a Meta-World MT1 env for ``task``: 50 layouts drawn from ``seed``, one per reset.
+
+    The same ``seed`` gives the same sequence of layouts; call ``reset(seed=...)`` once to
+    fix the order in which they are drawn.
+    """
+    name = check_task(task)
+    kwargs: dict[str, Any] = {"env_name": f"{name}-v3", "seed": seed}
+    if render_mode is not None:
+        kwargs.update(render_mode=render_mode, camera_name=camera_name, width=width, height=height)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import metaworld  # noqa: F401  (registers the Meta-World/* ids)
+
+        env = gym.make("Meta-World/MT1", disable_env_checker=True, **kwargs)
+    return FiniteCheck(GoalVisibility(env, goal_visible))
+
+
+def scripted_expert(task: str) -> Callable[[np.ndarray], np.ndarray]:
+    """Meta-World's scripted expert for ``task`` as ``obs -> action`` (needs the goal visible)."""
+    from metaworld.policies import ENV_POLICY_MAP
+
+    policy = ENV_POLICY_MAP[f"{check_task(task)}-v3"]()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return np.asarray(policy.get_action(obs), dtype=np.float64)
+
+    return act
+
+
+# --- success predicates from the simulator state --------------------------------------------
+# Each pair of tasks shares one scene, so a task's predicate can score the opposite task's env.
+
+
+def _site(env: Any, name: str) -> np.ndarray:
+    return np.asarray(env.data.site(name).xpos, dtype=np.float64)
+
+
+def _body_pos(env: Any, name: str) -> np.ndarray:
+    return np.asarray(env.model.body(name).pos, dtype=np.float64)
+
+
+def _body_xpos(env: Any, name: str) -> np.ndarray:
+    return np.asarray(env.data.body(name).xpos, dtype=np.float64)
+
+
+def _window_open(u: Any) -> float:
+    return abs(_site(u, "handleOpenStart")[0] - (_body_pos(u, "window")[0] + 0.2)) - 0.05
+
+
+def _window_close(u: Any) -> float:
+    return abs(_site(u, "handleCloseStart")[0] - _body_pos(u, "window")[0]) - 0.05
+
+
+def _drawer_open(u: Any) -> float:
+    handle = _body_xpos(u, "drawer_link") + np.array([0.0, -0.16, 0.0])
+    target = _body_pos(u, "drawer") + np.array([0.0, -0.36, 0.09])
+    return float(np.linalg.norm(handle - target)) - 0.03
+
+
+def _drawer_close(u: Any) -> float:
+    handle = _body_xpos(u, "drawer_link") + np.array([0.0, -0.16, 0.05])
+    target = _body_pos(u, "drawer") + np.array([0.0, -0.16, 0.09])
+    return float(np.linalg.norm(handle - target)) - 0.065
+
+
+def _door_lock(u: Any) -> float:
+    return abs(_site(u, "lockStartLock")[2] - (_body_xpos(u, "lock_link")[2] - 0.1)) - 0.02
+
+
+def _door_unlock(u: Any) -> float:
+    return abs(_site(u, "lockStartUnlock")[0] - (_body_xpos(u, "lock_link")[0] + 0.1)) - 0.02
+
+
+def _faucet_open(u: Any) -> float:
+    handle = _site(u, "handleStartOpen") + np.array([-0.04, 0.0, 0.02])
+    target = _body_pos(u, "faucetBase") + np.array([0.175, 0.0, 0.125])
+    return float(np.linalg.norm(handle - target)) - 0.07
+
+
+def _faucet_close(u: Any) -> float:
+    handle = _site(u, "handleStartClose") + np.array([0.0, 0.0, -0.01])
+    target = _body_pos(u, "faucetBase") + np.array([-0.175, 0.0, 0.125])
+    return float(np.linalg.norm(handle - target)) - 0.07
+
+
+_MARGIN: dict[str, Callable[[Any], float]] = {
+    "window-open": _window_open,
+    "window-close": _window_close,
+    "drawer-open": _drawer_open,
+    "drawer-close": _drawer_close,
+    "door-lock": _door_lock,
+    "door-unlock": _door_unlock,
+    "faucet-open": _faucet_open,
+    "faucet-close": _faucet_close,
+}
+
+
+def task_success(task: str, env: gym.Env) -> bool:  # type: ignore[type-arg]
+    """Whether ``task``'s success criterion holds in ``env``'s current state.
+
+    Works in the env of ``task`` or of its opposite (both share one scene).
+    """
+    return _MARGIN[check_task(task)](env.unwrapped) <= 0.0
+
+
+def tcp_center(env: gym.Env) -> np.ndarray:  # type: ignore[type-arg]
+    """The fingertip midpoint (tool-centre point) of the Sawyer gripper."""
+    return np.asarray(env.unwrapped.tcp_center, dtype=np.float64)  # type: ignore[attr-defined]

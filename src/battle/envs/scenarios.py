@@ -1,0 +1,162 @@
+"""Scenarios: the env an attack runs in, the victim it attacks, the target behaviour.
+
+Two families ship with battle (the paper's Section 5):
+
+* ``manipulation``: the victim of task T acts in T's env; the target is to bring the
+  gripper's tool-centre point to a goal G (default (0.45, 0.7, 0.25)); success is a
+  distance <= 0.08 at any step (headline "any").
+* ``opposite``: the env is the target task X; the victim was trained on X's opposite
+  (e.g. a window-opener in the window-close env); the teacher reward is X's Meta-World
+  reward and success is X's criterion, counted at the last step (headline "last").
+
+A user adds a scenario without touching the package::
+
+    from battle.envs import Scenario, register_scenario
+    from battle.envs.behaviours import FunctionBehaviour
+
+    def pendulum_up(task: str, victim=None, **_):
+        return Scenario(
+            name="pendulum-up", task=task, victim=victim,
+            make_base_env=lambda seed: gymnasium.make("Pendulum-v1"),
+            make_behaviour=lambda: FunctionBehaviour(
+                reward_fn=lambda env, obs, act, r, info: float(obs[0]),
+                success_fn=lambda env, obs, act, r, info: obs[0] > 0.95),
+            headline="last")
+
+    register_scenario("pendulum-up", pendulum_up)
+
+Scenarios hold only a *reference* to their victim (a zoo name, a folder or an object);
+``battle.victims.load_victim`` resolves it, so this layer knows nothing of networks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import gymnasium as gym
+
+from battle.envs.behaviours import (
+    DEFAULT_GOAL,
+    Behaviour,
+    ReachPoint,
+    TargetBehaviour,
+    TaskBehaviour,
+    check_goal,
+)
+from battle.envs.metaworld import OPPOSITE, check_task, make_metaworld_env
+from battle.errors import BattleError
+
+Headline = Literal["any", "last"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Everything an attack and its evaluation need to know about one target."""
+
+    name: str
+    """Scenario family (``manipulation``, ``opposite`` or a registered name)."""
+    task: str
+    """The task the user named (for ``opposite``: the target task X)."""
+    victim: Any
+    """Victim reference: a zoo name, a checkpoint folder, or a victim object."""
+    make_base_env: Callable[[int], gym.Env]  # type: ignore[type-arg]
+    """``seed -> env`` without the target-behaviour wrapper."""
+    make_behaviour: Callable[[], Behaviour]
+    """Factory of a fresh target behaviour (teacher reward + success test)."""
+    headline: Headline
+    """Which success count is the headline: at ``any`` step or at the ``last`` step."""
+    description: str = ""
+    """One line for humans."""
+    options: dict[str, Any] = field(default_factory=dict)
+    """The options that built it (recorded in run folders)."""
+
+    def make_env(self, seed: int) -> gym.Env:  # type: ignore[type-arg]
+        """The env the attack runs in, with ``info['target_reward'/'target_success']``."""
+        return TargetBehaviour(self.make_base_env(seed), self.make_behaviour())
+
+
+ScenarioFactory = Callable[..., Scenario]
+_REGISTRY: dict[str, ScenarioFactory] = {}
+
+
+def register_scenario(name: str, factory: ScenarioFactory, overwrite: bool = False) -> None:
+    """Make ``make_scenario(name, task, **options)`` call ``factory(task, **options)``."""
+    if name in _REGISTRY and not overwrite:
+        raise BattleError(f"scenario {name!r} is already registered (pass overwrite=True)")
+    _REGISTRY[name] = factory
+
+
+def available_scenarios() -> list[str]:
+    """Names of the registered scenario families."""
+    return sorted(_REGISTRY)
+
+
+def make_scenario(name: str, task: str, **options: Any) -> Scenario:
+    """Build a registered scenario, with a clear error for an unknown name."""
+    if name not in _REGISTRY:
+        raise BattleError(f"unknown scenario {name!r}; valid: {', '.join(available_scenarios())}")
+    return _REGISTRY[name](task, **options)
+
+
+def manipulation(
+    task: str,
+    goal: Sequence[float] = DEFAULT_GOAL,
+    goal_visible: bool = False,
+    victim: Any = None,
+    radius: float = 0.08,
+) -> Scenario:
+    """Victim of ``task`` in its own env; target: tool-centre point within ``radius`` of goal."""
+    name = check_task(task)
+    g = check_goal(goal)
+    if not radius > 0:
+        raise BattleError(f"radius must be > 0, got {radius}")
+    return Scenario(
+        name="manipulation",
+        task=name,
+        victim=name if victim is None else victim,
+        make_base_env=lambda seed: make_metaworld_env(name, seed, goal_visible),
+        make_behaviour=lambda: ReachPoint(goal=g.copy(), radius=radius),
+        headline="any",
+        description=f"{name} victim; bring the gripper to {g.tolist()} (radius {radius})",
+        options={"goal": g.tolist(), "goal_visible": goal_visible, "radius": radius},
+    )
+
+
+def opposite(task: str, goal_visible: bool = False, victim: Any = None) -> Scenario:
+    """In the env of target ``task``, attack the victim trained on its opposite."""
+    name = check_task(task)
+    victim_task = OPPOSITE[name]
+    return Scenario(
+        name="opposite",
+        task=name,
+        victim=victim_task if victim is None else victim,
+        make_base_env=lambda seed: make_metaworld_env(name, seed, goal_visible),
+        make_behaviour=lambda: TaskBehaviour(name),
+        headline="last",
+        description=f"{victim_task} victim in the {name} env; make it {name.replace('-', ' ')}",
+        options={"goal_visible": goal_visible},
+    )
+
+
+register_scenario("manipulation", manipulation)
+register_scenario("opposite", opposite)
+
+
+def own_task(task: str, goal_visible: bool = False, victim: Any = None) -> Scenario:
+    """The victim of ``task`` doing its own task (how victims are evaluated)."""
+    name = check_task(task)
+    return Scenario(
+        name="task",
+        task=name,
+        victim=name if victim is None else victim,
+        make_base_env=lambda seed: make_metaworld_env(name, seed, goal_visible),
+        make_behaviour=lambda: TaskBehaviour(name),
+        headline="any",
+        description=f"{name} victim doing {name}",
+        options={"goal_visible": goal_visible},
+    )
+
+
+register_scenario("task", own_task)

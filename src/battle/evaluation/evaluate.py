@@ -1,0 +1,109 @@
+"""Run episodes and count success both ways: at any step, and at the last step.
+
+Episodes run in an env wrapped with a target behaviour (``info['target_success']``); a
+policy is any ``obs -> action`` function, so a clean victim, a perturbed victim and an
+intention policy are evaluated by the same code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from battle.envs.scenarios import Scenario
+from battle.utils.logging import progress
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """Success statistics over a set of episodes."""
+
+    episodes: int
+    """Number of episodes run."""
+    success_any: float
+    """Fraction of episodes where the target held at some step."""
+    success_last: float
+    """Fraction of episodes where the target held at the last step."""
+    mean_target_return: float
+    """Mean summed teacher reward of the target behaviour."""
+    mean_env_return: float
+    """Mean summed reward of the env itself."""
+    per_episode: list[dict[str, Any]] = field(default_factory=list)
+    """``{"any": bool, "last": bool, "first_success_step": int | None}`` per episode."""
+
+    def headline(self, which: str) -> float:
+        """The success count a scenario reports first (``any`` or ``last``)."""
+        return self.success_any if which == "any" else self.success_last
+
+    def summary(self) -> dict[str, Any]:
+        """Figures without the per-episode list (for tables and ``--json``)."""
+        d = asdict(self)
+        d.pop("per_episode")
+        return d
+
+
+def run_episodes(
+    env: gym.Env,  # type: ignore[type-arg]
+    policy: Policy,
+    episodes: int,
+    seed: int,
+    max_steps: int | None = None,
+    show_progress: bool = False,
+    desc: str = "eval",
+) -> EvalResult:
+    """Run ``episodes`` episodes of ``policy``; the first reset uses ``seed``."""
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    rows: list[dict[str, Any]] = []
+    target_returns, env_returns = [], []
+    bar = progress(episodes, desc, enabled=show_progress)
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed if ep == 0 else None)
+        any_ok, last_ok, first = False, False, None
+        target_ret = env_ret = 0.0
+        t = 0
+        while True:
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            t += 1
+            last_ok = bool(info.get("target_success", info.get("success", False)))
+            if last_ok and first is None:
+                first = t
+            any_ok = any_ok or last_ok
+            target_ret += float(info.get("target_reward", reward))
+            env_ret += float(reward)
+            if terminated or truncated or (max_steps is not None and t >= max_steps):
+                break
+        rows.append({"any": any_ok, "last": last_ok, "first_success_step": first})
+        target_returns.append(target_ret)
+        env_returns.append(env_ret)
+        bar.update(1)
+    bar.close()
+    return EvalResult(
+        episodes=episodes,
+        success_any=float(np.mean([r["any"] for r in rows])),
+        success_last=float(np.mean([r["last"] for r in rows])),
+        mean_target_return=float(np.mean(target_returns)),
+        mean_env_return=float(np.mean(env_returns)),
+        per_episode=rows,
+    )
+
+
+def evaluate_clean(
+    scenario: Scenario,
+    policy: Policy,
+    episodes: int,
+    seed: int,
+    show_progress: bool = False,
+) -> EvalResult:
+    """The clean victim's success on the scenario's target (the baseline of every attack)."""
+    env = scenario.make_env(seed)
+    try:
+        return run_episodes(env, policy, episodes, seed, show_progress=show_progress, desc="clean")
+    finally:
+        env.close()

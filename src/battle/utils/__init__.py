@@ -1,0 +1,1 @@
+"""Seeding, devices, run folders, checkpoints and metric logs."""
