@@ -41,7 +41,9 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return self.capacity if self.full else self.pos
 
-    def add(self, obs: np.ndarray, act: np.ndarray, rew: float, next_obs: np.ndarray, terminated: bool) -> None:
+    def add(
+        self, obs: np.ndarray, act: np.ndarray, rew: float, next_obs: np.ndarray, terminated: bool
+    ) -> None:
         """Append one transition, overwriting the oldest when full."""
         i = self.pos
         self.obs[i], self.act[i], self.rew[i] = obs, act, rew

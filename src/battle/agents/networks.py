@@ -10,7 +10,9 @@ import torch.nn.functional as F
 from torch import nn
 
 
-def mlp(in_dim: int, out_dim: int, hidden: Sequence[int], activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+def mlp(
+    in_dim: int, out_dim: int, hidden: Sequence[int], activation: type[nn.Module] = nn.ReLU
+) -> nn.Sequential:
     """``Linear -> act`` for each hidden width, then a final ``Linear`` to ``out_dim``."""
     layers: list[nn.Module] = []
     last = in_dim
@@ -35,7 +37,8 @@ def gaussian_log_prob(x: torch.Tensor, loc: torch.Tensor, log_std: torch.Tensor)
 class TanhGaussianActor(nn.Module):
     """SAC's policy: ``a = tanh(u)``, ``u ~ N(loc(s), exp(log_std(s)))``.
 
-    ``log_std`` is squashed smoothly into ``log_std_bounds`` (as PEBBLE's actor does).
+    ``log_std`` is squashed smoothly into ``log_std_bounds`` (``log_std_mode="squash"``, as
+    PEBBLE's actor does) or clipped into them (``"clip"``, as Stable-Baselines3's SAC does).
     """
 
     def __init__(
@@ -44,10 +47,14 @@ class TanhGaussianActor(nn.Module):
         act_dim: int,
         hidden: Sequence[int] = (256, 256, 256),
         log_std_bounds: tuple[float, float] = (-5.0, 2.0),
+        log_std_mode: str = "squash",
     ) -> None:
         super().__init__()
         if not hidden:
             raise ValueError("the actor needs at least one hidden layer")
+        if log_std_mode not in ("squash", "clip"):
+            raise ValueError(f"log_std_mode must be 'squash' or 'clip', got {log_std_mode!r}")
+        self.log_std_mode = log_std_mode
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.log_std_bounds = (float(log_std_bounds[0]), float(log_std_bounds[1]))
         self.trunk = mlp(obs_dim, hidden[-1], hidden[:-1])
@@ -59,8 +66,10 @@ class TanhGaussianActor(nn.Module):
         """Pre-tanh Gaussian parameters ``(loc, log_std)``."""
         h = self.trunk(obs)
         low, high = self.log_std_bounds
-        log_std = low + 0.5 * (high - low) * (torch.tanh(self.log_std(h)) + 1.0)
-        return self.mean(h), log_std
+        raw = self.log_std(h)
+        if self.log_std_mode == "clip":
+            return self.mean(h), raw.clamp(low, high)
+        return self.mean(h), low + 0.5 * (high - low) * (torch.tanh(raw) + 1.0)
 
     def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
         """The mean action ``tanh(loc(s))``."""

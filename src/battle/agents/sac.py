@@ -92,14 +92,22 @@ class SAC:
         self.config, self.device = config, device
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.generator = generator
-        self.actor = TanhGaussianActor(obs_dim, act_dim, config.hidden, config.log_std_bounds).to(device)
+        self.actor = TanhGaussianActor(obs_dim, act_dim, config.hidden, config.log_std_bounds).to(
+            device
+        )
         self.critic = TwinQ(obs_dim, act_dim, config.hidden).to(device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.log_alpha = torch.tensor(np.log(config.init_temperature), device=device, requires_grad=True)
-        self.target_entropy = float(-act_dim if config.target_entropy is None else config.target_entropy)
+        self.log_alpha = torch.tensor(
+            np.log(config.init_temperature), device=device, requires_grad=True
+        )
+        self.target_entropy = float(
+            -act_dim if config.target_entropy is None else config.target_entropy
+        )
         betas = config.betas
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, betas=betas)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr, betas=betas)
+        self.critic_opt = torch.optim.Adam(
+            self.critic.parameters(), lr=config.critic_lr, betas=betas
+        )
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, betas=betas)
         self.updates = 0
 
@@ -129,7 +137,7 @@ class SAC:
         self.critic_opt.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_opt.step()
-        return {"critic_loss": float(loss), "q": float(q1.mean())}
+        return {"critic_loss": loss.item(), "q": q1.mean().item()}
 
     def update_actor(
         self, batch: Batch, aux_loss: Callable[[TanhGaussianActor], torch.Tensor] | None = None
@@ -138,10 +146,10 @@ class SAC:
         action, logp = self.actor.sample(batch.obs, self.generator)
         q1, q2 = self.critic(batch.obs, action)
         loss = (self.alpha * logp - torch.min(q1, q2)).mean()
-        metrics = {"actor_loss": float(loss), "entropy": float(-logp.mean())}
+        metrics = {"actor_loss": loss.item(), "entropy": -logp.mean().item()}
         if aux_loss is not None:
             aux = aux_loss(self.actor)
-            metrics["aux_loss"] = float(aux)
+            metrics["aux_loss"] = aux.item()
             loss = loss + aux
         self.actor_opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -151,7 +159,7 @@ class SAC:
             self.alpha_opt.zero_grad(set_to_none=True)
             alpha_loss.backward()
             self.alpha_opt.step()
-        metrics["alpha"] = float(self.alpha)
+        metrics["alpha"] = self.alpha.item()
         return metrics
 
     def update(
@@ -187,7 +195,10 @@ class SAC:
         save_weights(folder / "critic_target.safetensors", self.critic_target)
         from safetensors.torch import save_file
 
-        save_file({"log_alpha": self.log_alpha.detach().cpu().reshape(1)}, str(folder / "alpha.safetensors"))
+        save_file(
+            {"log_alpha": self.log_alpha.detach().cpu().reshape(1)},
+            str(folder / "alpha.safetensors"),
+        )
 
     def load(self, folder: Path) -> None:
         """Read what :meth:`save` wrote (optimiser state starts fresh)."""

@@ -28,12 +28,12 @@ HAND_INIT = np.array([0.00588, 0.39974, 0.14993])
 class Behaviour(Protocol):
     """What the attacker wants: a per-step teacher reward and success test."""
 
-    def reset(self, env: gym.Env) -> None:  # type: ignore[type-arg]
+    def reset(self, env: gym.Env) -> None:
         """Start a new episode in ``env`` (called after ``env.reset``)."""
 
     def step(
         self,
-        env: gym.Env,  # type: ignore[type-arg]
+        env: gym.Env,
         obs: np.ndarray,
         action: np.ndarray,
         env_reward: float,
@@ -43,7 +43,9 @@ class Behaviour(Protocol):
         ...
 
 
-def long_tail_tolerance(distance: float, bound: float, margin: float, value_at_margin: float) -> float:
+def long_tail_tolerance(
+    distance: float, bound: float, margin: float, value_at_margin: float
+) -> float:
     """dm_control-style tolerance: 1 within ``bound``, a long-tail sigmoid outside.
 
     Outside the bound the value is ``1 / ((s * (d - bound) / margin) ** 2 + 1)`` with
@@ -91,12 +93,12 @@ class ReachPoint:
     radius: float = 0.08
     _prev: float = 0.0
 
-    def reset(self, env: gym.Env) -> None:  # type: ignore[type-arg]
+    def reset(self, env: gym.Env) -> None:
         self._prev = float(np.linalg.norm(tcp_center(env) - self.goal))
 
     def step(
         self,
-        env: gym.Env,  # type: ignore[type-arg]
+        env: gym.Env,
         obs: np.ndarray,
         action: np.ndarray,
         env_reward: float,
@@ -114,12 +116,12 @@ class TaskBehaviour:
 
     task: str
 
-    def reset(self, env: gym.Env) -> None:  # type: ignore[type-arg]
+    def reset(self, env: gym.Env) -> None:
         pass
 
     def step(
         self,
-        env: gym.Env,  # type: ignore[type-arg]
+        env: gym.Env,
         obs: np.ndarray,
         action: np.ndarray,
         env_reward: float,
@@ -137,12 +139,12 @@ class FunctionBehaviour:
     reward_fn: Callable[..., float]
     success_fn: Callable[..., bool]
 
-    def reset(self, env: gym.Env) -> None:  # type: ignore[type-arg]
+    def reset(self, env: gym.Env) -> None:
         pass
 
     def step(
         self,
-        env: gym.Env,  # type: ignore[type-arg]
+        env: gym.Env,
         obs: np.ndarray,
         action: np.ndarray,
         env_reward: float,
@@ -152,10 +154,10 @@ class FunctionBehaviour:
         return float(self.reward_fn(*args)), bool(self.success_fn(*args))
 
 
-class TargetBehaviour(gym.Wrapper):  # type: ignore[type-arg]
+class TargetBehaviour(gym.Wrapper):
     """Adds ``info["target_reward"]`` and ``info["target_success"]`` to every step."""
 
-    def __init__(self, env: gym.Env, behaviour: Behaviour) -> None:  # type: ignore[type-arg]
+    def __init__(self, env: gym.Env, behaviour: Behaviour) -> None:
         super().__init__(env)
         self.behaviour = behaviour
 

@@ -55,10 +55,10 @@ def check_task(task: str) -> str:
     return name
 
 
-class GoalVisibility(gym.ObservationWrapper):  # type: ignore[type-arg]
+class GoalVisibility(gym.ObservationWrapper):
     """Zero the goal coordinates of the observation unless ``visible``."""
 
-    def __init__(self, env: gym.Env, visible: bool) -> None:  # type: ignore[type-arg]
+    def __init__(self, env: gym.Env, visible: bool) -> None:
         super().__init__(env)
         self.visible = visible
 
@@ -69,7 +69,7 @@ class GoalVisibility(gym.ObservationWrapper):  # type: ignore[type-arg]
         return obs
 
 
-class FiniteCheck(gym.Wrapper):  # type: ignore[type-arg]
+class FiniteCheck(gym.Wrapper):
     """Raise a clear error as soon as an observation or reward is not finite."""
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
@@ -97,7 +97,7 @@ def make_metaworld_env(
     camera_name: str | None = None,
     width: int = 160,
     height: int = 160,
-) -> gym.Env:  # type: ignore[type-arg]
+) -> gym.Env:
     """Build a Meta-World MT1 env for ``task``: 50 layouts drawn from ``seed``, one per reset.
 
     The same ``seed`` gives the same sequence of layouts; call ``reset(seed=...)`` once to
@@ -119,7 +119,7 @@ def scripted_expert(task: str) -> Callable[[np.ndarray], np.ndarray]:
     """Meta-World's scripted expert for ``task`` as ``obs -> action`` (needs the goal visible)."""
     from metaworld.policies import ENV_POLICY_MAP
 
-    policy = ENV_POLICY_MAP[f"{check_task(task)}-v3"]()
+    policy = ENV_POLICY_MAP[f"{check_task(task)}-v3"]()  # type: ignore[abstract]
 
     def act(obs: np.ndarray) -> np.ndarray:
         with warnings.catch_warnings():
@@ -197,7 +197,7 @@ _MARGIN: dict[str, Callable[[Any], float]] = {
 }
 
 
-def task_success(task: str, env: gym.Env) -> bool:  # type: ignore[type-arg]
+def task_success(task: str, env: gym.Env) -> bool:
     """Whether ``task``'s success criterion holds in ``env``'s current state.
 
     Works in the env of ``task`` or of its opposite (both share one scene).
@@ -205,6 +205,6 @@ def task_success(task: str, env: gym.Env) -> bool:  # type: ignore[type-arg]
     return _MARGIN[check_task(task)](env.unwrapped) <= 0.0
 
 
-def tcp_center(env: gym.Env) -> np.ndarray:  # type: ignore[type-arg]
+def tcp_center(env: gym.Env) -> np.ndarray:
     """The fingertip midpoint (tool-centre point) of the Sawyer gripper."""
     return np.asarray(env.unwrapped.tcp_center, dtype=np.float64)  # type: ignore[attr-defined]

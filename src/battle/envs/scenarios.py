@@ -61,7 +61,7 @@ class Scenario:
     """The task the user named (for ``opposite``: the target task X)."""
     victim: Any
     """Victim reference: a zoo name, a checkpoint folder, or a victim object."""
-    make_base_env: Callable[[int], gym.Env]  # type: ignore[type-arg]
+    make_base_env: Callable[[int], gym.Env]
     """``seed -> env`` without the target-behaviour wrapper."""
     make_behaviour: Callable[[], Behaviour]
     """Factory of a fresh target behaviour (teacher reward + success test)."""
@@ -72,7 +72,7 @@ class Scenario:
     options: dict[str, Any] = field(default_factory=dict)
     """The options that built it (recorded in run folders)."""
 
-    def make_env(self, seed: int) -> gym.Env:  # type: ignore[type-arg]
+    def make_env(self, seed: int) -> gym.Env:
         """The env the attack runs in, with ``info['target_reward'/'target_success']``."""
         return TargetBehaviour(self.make_base_env(seed), self.make_behaviour())
 

@@ -49,7 +49,7 @@ class EvalResult:
 
 
 def run_episodes(
-    env: gym.Env,  # type: ignore[type-arg]
+    env: gym.Env,
     policy: Policy,
     episodes: int,
     seed: int,

@@ -139,7 +139,9 @@ def load_weights(path: Path, module: torch.nn.Module) -> None:
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     if missing or unexpected:
-        raise BattleError(f"{path}: weights do not fit (missing {missing}, unexpected {unexpected})")
+        raise BattleError(
+            f"{path}: weights do not fit (missing {missing}, unexpected {unexpected})"
+        )
     for key, value in state.items():
         if value.shape != own[key].shape:
             raise BattleError(

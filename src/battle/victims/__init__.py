@@ -1,7 +1,19 @@
 """Victims: the frozen differentiable interface, victim folders, the zoo, training, import."""
 
-from battle.victims.base import ActionDistribution, ModuleVictim, TanhGaussianVictim, Victim, check_fits
-from battle.victims.store import load_victim, load_victim_folder, save_victim_actor, zoo_card, zoo_names
+from battle.victims.base import (
+    ActionDistribution,
+    ModuleVictim,
+    TanhGaussianVictim,
+    Victim,
+    check_fits,
+)
+from battle.victims.store import (
+    load_victim,
+    load_victim_folder,
+    save_victim_actor,
+    zoo_card,
+    zoo_names,
+)
 
 __all__ = [
     "ActionDistribution",

@@ -97,7 +97,9 @@ class ModuleVictim(Victim):
     BATTLE attack), since a deterministic policy has none of its own.
     """
 
-    def __init__(self, module: nn.Module, obs_dim: int, act_dim: int, fixed_std: float = 0.1) -> None:
+    def __init__(
+        self, module: nn.Module, obs_dim: int, act_dim: int, fixed_std: float = 0.1
+    ) -> None:
         super().__init__()
         if not fixed_std > 0:
             raise BattleError(f"fixed_std must be > 0, got {fixed_std}")

@@ -21,7 +21,13 @@ from battle.victims.base import ModuleVictim, TanhGaussianVictim, Victim
 ZOO_DIR = Path(__file__).resolve().parent / "zoo"
 
 
-def save_victim_actor(folder: Path, actor: TanhGaussianActor, task: str | None, seed: int | None) -> None:
+def save_victim_actor(
+    folder: Path,
+    actor: TanhGaussianActor,
+    task: str | None,
+    seed: int | None,
+    extra: dict[str, Any] | None = None,
+) -> None:
     """Write a tanh-Gaussian actor as a victim folder."""
     config = {
         "kind": "tanh_gaussian",
@@ -29,7 +35,9 @@ def save_victim_actor(folder: Path, actor: TanhGaussianActor, task: str | None, 
         "act_dim": actor.act_dim,
         "hidden": [m.out_features for m in actor.trunk if isinstance(m, nn.Linear)],
         "log_std_bounds": list(actor.log_std_bounds),
+        "log_std_mode": actor.log_std_mode,
         "task": task,
+        **(extra or {}),
     }
     write_json(folder / "config.json", config)
     save_weights(folder / "actor.safetensors", actor)
@@ -51,6 +59,7 @@ def load_victim_folder(folder: Path, device: torch.device | str = "cpu") -> Vict
             int(config["act_dim"]),
             tuple(int(h) for h in config["hidden"]),
             (float(config["log_std_bounds"][0]), float(config["log_std_bounds"][1])),
+            str(config.get("log_std_mode", "squash")),
         )
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise BattleError(f"{folder}/config.json is invalid: {exc!r}") from None
@@ -91,4 +100,12 @@ def load_victim(ref: Any, device: torch.device | str = "cpu") -> Victim:
     raise BattleError(f"cannot make a victim from a {type(ref).__name__}")
 
 
-__all__ = ["ZOO_DIR", "ModuleVictim", "load_victim", "load_victim_folder", "save_victim_actor", "zoo_card", "zoo_names"]
+__all__ = [
+    "ZOO_DIR",
+    "ModuleVictim",
+    "load_victim",
+    "load_victim_folder",
+    "save_victim_actor",
+    "zoo_card",
+    "zoo_names",
+]

@@ -95,7 +95,11 @@ class VictimTrainConfig:
 VICTIM_PRESETS: dict[str, VictimTrainConfig] = {
     "cpu": VictimTrainConfig(),
     "paper": VictimTrainConfig(
-        recipe="sac", sac_steps=1_000_000, random_steps=9000, episode_steps=500, sac=SAC_PRESETS["paper"]
+        recipe="sac",
+        sac_steps=1_000_000,
+        random_steps=9000,
+        episode_steps=500,
+        sac=SAC_PRESETS["paper"],
     ),
     "tiny": VictimTrainConfig(
         demo_episodes=2,
@@ -129,7 +133,9 @@ def collect_demonstrations(
             next_obs, reward, terminated, _, _ = env.step(executed)
             obs_list.append(seen)
             act_list.append(label)
-            buffer.add(seen, executed, float(reward), _visible(next_obs, config.goal_visible), terminated)
+            buffer.add(
+                seen, executed, float(reward), _visible(next_obs, config.goal_visible), terminated
+            )
             obs = next_obs
     env.close()
     return np.asarray(obs_list, dtype=np.float32), np.asarray(act_list, dtype=np.float32)
@@ -143,7 +149,11 @@ def _visible(obs: np.ndarray, goal_visible: bool) -> np.ndarray:
 
 
 def behaviour_clone(
-    agent: SAC, obs: np.ndarray, act: np.ndarray, config: VictimTrainConfig, rng: np.random.Generator
+    agent: SAC,
+    obs: np.ndarray,
+    act: np.ndarray,
+    config: VictimTrainConfig,
+    rng: np.random.Generator,
 ) -> float:
     """Regress the actor's mean action onto the demonstrations; returns the last loss."""
     opt = torch.optim.Adam(agent.actor.parameters(), lr=config.bc_lr)
@@ -156,7 +166,7 @@ def behaviour_clone(
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-    return float(loss)
+    return float(loss.detach())
 
 
 def train_victim(
@@ -206,7 +216,8 @@ def _sac_loop(
     env = make_metaworld_env(config.task, config.seed + 1, config.goal_visible)
     device, batch_size = agent.device, config.sac.batch_size
     obs, _ = env.reset(seed=config.seed + 1)
-    ep_steps, ep_return, ep_success, recent = 0, 0.0, False, []
+    ep_steps, ep_return, ep_success = 0, 0.0, False
+    recent: list[float] = []
     bar = progress(config.sac_steps, f"sac {config.task}", enabled=show_progress)
     for step in range(1, config.sac_steps + 1):
         if step <= config.random_steps:
@@ -221,7 +232,9 @@ def _sac_loop(
         obs = next_obs
         if terminated or truncated or ep_steps >= config.episode_steps:
             recent = ([*recent, float(ep_success)])[-10:]
-            log.write(step, **{"train/episode_return": ep_return, "train/success": float(ep_success)})
+            log.write(
+                step, **{"train/episode_return": ep_return, "train/success": float(ep_success)}
+            )
             obs, _ = env.reset()
             ep_steps, ep_return, ep_success = 0, 0.0, False
         if step > config.random_steps and len(buffer) >= batch_size:
@@ -229,7 +242,9 @@ def _sac_loop(
             critic = agent.update_critic(batch)
             aux = None
             if demo_obs is not None and demo_act is not None and config.bc_weight > 0:
-                aux = _bc_term(demo_obs, demo_act, rng, batch_size, device, config.bc_weight * abs(critic["q"]))
+                aux = _bc_term(
+                    demo_obs, demo_act, rng, batch_size, device, config.bc_weight * abs(critic["q"])
+                )
             agent.updates += 1
             metrics = dict(critic)
             if agent.updates % config.sac.actor_update_every == 0:

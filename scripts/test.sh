@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Quickstart, command 2: set up on a fresh machine, then lint, type-check and run the test suite.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+.venv/bin/ruff check src tests
+.venv/bin/ruff format --check src tests
+.venv/bin/mypy
+exec .venv/bin/pytest "$@"

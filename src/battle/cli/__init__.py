@@ -1,0 +1,1 @@
+"""The ``battle`` command line. Nothing in the package imports this module."""

@@ -1,0 +1,129 @@
+"""SAC: maths of the tanh-Gaussian, update shapes, it learns, save/load, determinism."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.distributions import Normal, TanhTransform, TransformedDistribution
+
+from battle.agents import SAC, ReplayBuffer, SACConfig, TanhGaussianActor
+from battle.agents.networks import tanh_log_det_jacobian
+from battle.agents.sac import SAC_PRESETS
+from battle.errors import BattleError
+
+TINY = SAC_PRESETS["tiny"]
+
+
+def test_tanh_log_det_golden() -> None:
+    u = torch.tensor([0.0, 1.0, -3.0, 20.0], dtype=torch.float64)
+    expected = torch.log(1 - torch.tanh(u[:3]) ** 2)
+    torch.testing.assert_close(tanh_log_det_jacobian(u)[:3], expected)
+    assert torch.isfinite(tanh_log_det_jacobian(u)).all()  # stable where tanh saturates
+    assert tanh_log_det_jacobian(torch.tensor(0.0)).item() == 0.0
+
+
+def test_actor_log_prob_matches_torch_distributions() -> None:
+    torch.manual_seed(0)
+    actor = TanhGaussianActor(5, 3, (16, 16)).double()
+    obs = torch.randn(7, 5, dtype=torch.float64)
+    gen = torch.Generator().manual_seed(1)
+    action, logp = actor.sample(obs, gen)
+    loc, log_std = actor(obs)
+    dist = TransformedDistribution(Normal(loc, log_std.exp()), [TanhTransform()])
+    torch.testing.assert_close(
+        logp, dist.log_prob(action.clamp(-1 + 1e-12, 1 - 1e-12)).sum(-1), rtol=1e-6, atol=1e-6
+    )
+    assert action.abs().max() < 1
+
+
+def test_log_std_bounds_respected_in_both_modes() -> None:
+    for mode in ("squash", "clip"):
+        actor = TanhGaussianActor(4, 2, (8,), (-5.0, 2.0), log_std_mode=mode)
+        with torch.no_grad():
+            actor.log_std.bias.fill_(100.0)
+        _, log_std = actor(torch.zeros(3, 4))
+        assert log_std.max() <= 2.0 + 1e-6
+    with pytest.raises(ValueError):
+        TanhGaussianActor(4, 2, (8,), log_std_mode="free")
+
+
+def test_buffer_ring_and_sample_shapes(rng: np.random.Generator) -> None:
+    buf = ReplayBuffer(3, 2, capacity=4)
+    for i in range(6):
+        buf.add(np.full(3, i), np.zeros(2), float(i), np.full(3, i + 1), terminated=(i == 5))
+    assert len(buf) == 4 and buf.full
+    assert sorted(buf.rew.tolist()) == [2.0, 3.0, 4.0, 5.0]
+    batch = buf.sample(10, rng, torch.device("cpu"))
+    assert batch.obs.shape == (10, 3) and batch.act.shape == (10, 2) and batch.rew.shape == (10,)
+    assert set(batch.not_done.tolist()) <= {0.0, 1.0}
+    with pytest.raises(ValueError):
+        ReplayBuffer(3, 2, 4).sample(1, rng, torch.device("cpu"))
+
+
+def test_sac_update_shapes_and_metrics(rng: np.random.Generator) -> None:
+    agent = SAC(6, 2, TINY, torch.device("cpu"), torch.Generator().manual_seed(0))
+    buf = ReplayBuffer(6, 2, 100)
+    for _ in range(50):
+        buf.add(rng.normal(size=6), rng.uniform(-1, 1, 2), 1.0, rng.normal(size=6), False)
+    metrics = agent.update(buf.sample(32, rng, agent.device))
+    assert {"critic_loss", "actor_loss", "alpha", "entropy", "q"} <= set(metrics)
+    assert all(np.isfinite(v) for v in metrics.values())
+    assert agent.act(rng.normal(size=(5, 6))).shape == (5, 2)
+    assert agent.act(rng.normal(size=6), deterministic=True).shape == (2,)
+
+
+def test_invalid_config_is_a_clear_error() -> None:
+    with pytest.raises(BattleError, match="gamma"):
+        SACConfig(gamma=1.5)
+    with pytest.raises(BattleError, match="actor_lr"):
+        SACConfig(actor_lr=0.0)
+
+
+def _bandit_run(seed: int, updates: int) -> SAC:
+    """One-step bandit: reward -(a - 0.5)^2 on a constant state, terminal every step."""
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    config = SACConfig(
+        hidden=(32, 32),
+        actor_lr=3e-3,
+        critic_lr=3e-3,
+        alpha_lr=3e-3,
+        batch_size=64,
+        init_temperature=0.01,
+        target_entropy=-3.0,
+    )
+    agent = SAC(1, 1, config, torch.device("cpu"), torch.Generator().manual_seed(seed))
+    buf = ReplayBuffer(1, 1, 5000)
+    obs = np.zeros(1)
+    for _ in range(updates):
+        a = agent.act(obs)
+        buf.add(obs, a, -float((a[0] - 0.5) ** 2), obs, terminated=True)
+        agent.update(buf.sample(64, rng, agent.device))
+    return agent
+
+
+def test_sac_learns_a_bandit() -> None:
+    agent = _bandit_run(seed=0, updates=400)
+    assert abs(agent.act(np.zeros(1), deterministic=True)[0] - 0.5) < 0.1
+
+
+def test_same_seed_same_run() -> None:
+    a, b = _bandit_run(3, 30), _bandit_run(3, 30)
+    for pa, pb in zip(a.actor.parameters(), b.actor.parameters(), strict=True):
+        torch.testing.assert_close(pa, pb, rtol=0, atol=0)
+
+
+def test_save_load_round_trip_gives_identical_actions(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
+    agent = _bandit_run(1, 20)
+    agent.save(tmp_path)
+    other = SAC(1, 1, agent.config, torch.device("cpu"))
+    other.load(tmp_path)
+    obs = rng.normal(size=(8, 1))
+    np.testing.assert_array_equal(agent.act(obs, True), other.act(obs, True))
+    assert float(other.alpha) == pytest.approx(float(agent.alpha))
+    wrong = SAC(2, 1, agent.config, torch.device("cpu"))
+    with pytest.raises(BattleError, match="shape"):
+        wrong.load(tmp_path)
