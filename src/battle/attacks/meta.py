@@ -1,10 +1,12 @@
 """BATTLE's bi-level losses and the meta-gradient of the weighting function (eqs. 6-9).
 
-* Inner loss (eq. 6): ``L_att(alpha; w) = mean_i h_w(s_i) * KL(pi_{victim o alpha}(s_i) || pi_theta(s_i))``,
-  the adversary's mean perturbation at ``s_i`` fed to the victim, the intention policy's
-  distribution ``pi_theta`` fixed (no gradient), weights normalised to batch mean 1.
+* Inner loss (eq. 6):
+  ``L_att(alpha; w) = mean_i h_w(s_i) * KL(pi_{victim o alpha}(s_i) || pi_theta(s_i))``:
+  the adversary's mean perturbation at ``s_i`` is fed to the victim, the intention policy's
+  distribution ``pi_theta`` is fixed (no gradient), the weights are normalised to batch mean 1.
 * Lookahead (eq. 8): ``alpha_hat(w) = alpha - eta * grad_alpha L_att(alpha; w)``.
-* Outer loss (eq. 7): ``J(alpha_hat) = mean_i mu * log pi_{victim o alpha_hat}(a_i|s_i) - Q(s_i, a_i)``
+* Outer loss (eq. 7):
+  ``J(alpha_hat) = mean_i mu * log pi_{victim o alpha_hat}(a_i|s_i) - Q(s_i, a_i)``
   with ``Q`` and ``mu`` (the temperature) from the intention policy's SAC. The density of the
   perturbed policy (a pushforward through the adversary's noise) is intractable, so battle
   samples ``Delta ~ pi_alpha_hat(s)``, then ``a ~ pi_victim(s + eps * Delta)``, and uses the
