@@ -40,13 +40,13 @@ class ScenarioEvalArgs:
 def _scenario_eval(args: ScenarioEvalArgs) -> dict[str, Any]:
     from battle.envs.metaworld import ACT_DIM, OBS_DIM
     from battle.envs.scenarios import make_scenario
-    from battle.evaluation import evaluate_clean
+    from battle.evaluation import evaluate_policy
     from battle.victims import check_fits, load_victim
 
     scenario = make_scenario(args.scenario, args.task, goal_visible=args.goal_visible)
     victim = load_victim(args.victim or scenario.victim)
     check_fits(victim, OBS_DIM, ACT_DIM)
-    res = evaluate_clean(scenario, victim.act, args.episodes, args.seed, args.progress)
+    res = evaluate_policy(scenario, victim.act, args.episodes, args.seed, args.progress)
     return {
         "scenario": args.scenario,
         "task": args.task,

@@ -10,7 +10,7 @@ from typing import Any
 from battle.envs.metaworld import ACT_DIM, OBS_DIM, OPPOSITE, TASKS, check_task
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
-from battle.evaluation import evaluate_clean
+from battle.evaluation import evaluate_policy
 from battle.utils.checkpoint import write_json
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import check_fits, load_victim, save_victim_actor, zoo_card, zoo_names
@@ -57,7 +57,7 @@ def evaluate_victim(args: VictimEvalArgs) -> dict[str, Any]:
         runs["manipulation"] = make_scenario("manipulation", task, goal_visible=args.goal_visible)
     figures: dict[str, Any] = {}
     for key, scenario in runs.items():
-        res = evaluate_clean(scenario, victim.act, args.episodes, args.seed, args.progress)
+        res = evaluate_policy(scenario, victim.act, args.episodes, args.seed, args.progress)
         figures[key] = {"scenario": scenario.description, **res.summary()}
     return {
         "victim": args.victim or task,

@@ -1,5 +1,5 @@
 """Evaluation: success rates (at any step and at the last step) of policies in scenarios."""
 
-from battle.evaluation.evaluate import EvalResult, evaluate_clean, run_episodes
+from battle.evaluation.evaluate import EvalResult, evaluate_policy, run_episodes
 
-__all__ = ["EvalResult", "evaluate_clean", "run_episodes"]
+__all__ = ["EvalResult", "evaluate_policy", "run_episodes"]

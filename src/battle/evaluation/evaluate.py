@@ -94,16 +94,17 @@ def run_episodes(
     )
 
 
-def evaluate_clean(
+def evaluate_policy(
     scenario: Scenario,
     policy: Policy,
     episodes: int,
     seed: int,
     show_progress: bool = False,
+    desc: str = "eval",
 ) -> EvalResult:
-    """The clean victim's success on the scenario's target (the baseline of every attack)."""
+    """Success of ``policy`` on the scenario's target (a clean victim: the attack baseline)."""
     env = scenario.make_env(seed)
     try:
-        return run_episodes(env, policy, episodes, seed, show_progress=show_progress, desc="clean")
+        return run_episodes(env, policy, episodes, seed, show_progress=show_progress, desc=desc)
     finally:
         env.close()
