@@ -169,6 +169,43 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
         ),
         "scenario eval",
     )
+    from battle.cli import attack as attack_cmd
+    from battle.cli import pbrl as pbrl_cmd
+
+    leaf(
+        groups,
+        "pbrl",
+        pbrl_cmd.PbrlArgs.__doc__ or "",
+        pbrl_cmd.PbrlArgs,
+        lambda ns, argv: (
+            r := pbrl_cmd.pbrl(pbrl_cmd.PbrlArgs(**collect(pbrl_cmd.PbrlArgs, ns))),
+            pbrl_cmd.format_pbrl(r),
+        ),
+        "pbrl",
+    )
+    leaf(
+        groups,
+        "attack",
+        attack_cmd.AttackArgs.__doc__ or "",
+        attack_cmd.AttackArgs,
+        lambda ns, argv: (
+            r := attack_cmd.attack(attack_cmd.AttackArgs(**collect(attack_cmd.AttackArgs, ns))),
+            attack_cmd.format_report(r),
+        ),
+        "attack",
+    )
+    p = leaf(
+        groups,
+        "eval",
+        attack_cmd.EvalRunArgs.__doc__ or "",
+        None,
+        lambda ns, argv: (
+            r := attack_cmd.eval_run(attack_cmd.EvalRunArgs(**collect(attack_cmd.EvalRunArgs, ns))),
+            attack_cmd.format_report(r, "attack"),
+        ),
+        "eval",
+    )
+    add_dataclass_options(p, attack_cmd.EvalRunArgs, positional=("run",))
     return parser, handlers
 
 

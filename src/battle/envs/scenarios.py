@@ -71,10 +71,34 @@ class Scenario:
     """One line for humans."""
     options: dict[str, Any] = field(default_factory=dict)
     """The options that built it (recorded in run folders)."""
+    make_render_env: Callable[[int], gym.Env] | None = None
+    """Optional ``seed -> env`` that renders ``rgb_array`` frames (for videos)."""
 
-    def make_env(self, seed: int) -> gym.Env:
+    def make_env(self, seed: int, render: bool = False) -> gym.Env:
         """The env the attack runs in, with ``info['target_reward'/'target_success']``."""
-        return TargetBehaviour(self.make_base_env(seed), self.make_behaviour())
+        if render and self.make_render_env is None:
+            raise BattleError(f"scenario {self.name!r} cannot render (no make_render_env)")
+        base = (
+            self.make_render_env(seed)
+            if render and self.make_render_env
+            else self.make_base_env(seed)
+        )
+        return TargetBehaviour(base, self.make_behaviour())
+
+
+def _renderer(task: str, goal_visible: bool) -> Callable[[int], gym.Env]:
+    def make(seed: int) -> gym.Env:
+        return make_metaworld_env(
+            task,
+            seed,
+            goal_visible,
+            render_mode="rgb_array",
+            camera_name="corner",
+            width=240,
+            height=240,
+        )
+
+    return make
 
 
 ScenarioFactory = Callable[..., Scenario]
@@ -121,6 +145,7 @@ def manipulation(
         headline="any",
         description=f"{name} victim; bring the gripper to {g.tolist()} (radius {radius})",
         options={"goal": g.tolist(), "goal_visible": goal_visible, "radius": radius},
+        make_render_env=_renderer(name, goal_visible),
     )
 
 
@@ -137,6 +162,7 @@ def opposite(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
         headline="last",
         description=f"{victim_task} victim in the {name} env; make it {name.replace('-', ' ')}",
         options={"goal_visible": goal_visible},
+        make_render_env=_renderer(name, goal_visible),
     )
 
 
@@ -156,6 +182,7 @@ def own_task(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
         headline="any",
         description=f"{name} victim doing {name}",
         options={"goal_visible": goal_visible},
+        make_render_env=_renderer(name, goal_visible),
     )
 
 

@@ -101,10 +101,11 @@ def evaluate_policy(
     seed: int,
     show_progress: bool = False,
     desc: str = "eval",
+    max_steps: int | None = None,
 ) -> EvalResult:
     """Success of ``policy`` on the scenario's target (a clean victim: the attack baseline)."""
     env = scenario.make_env(seed)
     try:
-        return run_episodes(env, policy, episodes, seed, show_progress=show_progress, desc=desc)
+        return run_episodes(env, policy, episodes, seed, max_steps, show_progress, desc)
     finally:
         env.close()

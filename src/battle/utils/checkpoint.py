@@ -97,16 +97,22 @@ def config_to_dict(config: Any) -> dict[str, Any]:
 
 
 def config_from_dict(cls: type[T], data: dict[str, Any], source: str = "config") -> T:
-    """Rebuild a dataclass config from a dict, refusing unknown keys by name."""
+    """Rebuild a (possibly nested) dataclass config from a dict, refusing unknown keys by name."""
+    import typing
+
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls} is not a dataclass")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise BattleError(f"{source}: unknown key(s) {unknown}; valid: {sorted(fields)}")
+    hints = typing.get_type_hints(cls)
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
-        if isinstance(value, list):
+        hint = hints.get(name)
+        if isinstance(value, dict) and isinstance(hint, type) and dataclasses.is_dataclass(hint):
+            value = config_from_dict(hint, value, f"{source}.{name}")
+        elif isinstance(value, list):
             value = tuple(value)
         kwargs[name] = value
     try:

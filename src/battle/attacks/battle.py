@@ -1,0 +1,375 @@
+"""The BATTLE attack (the paper's Section 4 and Algorithm 1), one step of the loop at a time.
+
+Per environment step:
+
+1. *Combined policy* (Appendix A). At each episode start draw ``h ~ U(0, H)``; for steps
+   ``1..h`` the perturbed victim acts (sampled Delta, deterministic victim), afterwards the
+   intention policy (sampled). The buffer stores the clean state, the executed action and
+   the learned reward. Without the combined policy (ablation) the perturbed victim always acts.
+2. *Preferences and reward learning* (PEBBLE): the step feeds the query pool; a query round
+   runs on schedule, the reward model retrains and the buffer is relabelled.
+3. *Inner loss* (eq. 6): every ``inner_every`` steps, ``inner_updates`` Adam steps of the
+   adversary on the h_w-weighted KL between the perturbed victim and the intention policy.
+4. *Outer loss* (eqs. 7-9): every ``outer_every`` steps, one Adam step of h_w along the
+   meta-gradient through a one-step lookahead of the adversary (skipped without h_w).
+5. *Intention policy*: one SAC update on the learned reward (on the state-entropy reward
+   during unsupervised pre-training).
+
+The adversary and h_w start learning after pre-training, once the intention policy has a
+reward to pursue. With a *given* intention policy (``intention="expert"``, the scripted
+expert of the target task) steps 2 and 5 disappear: the expert's action at each visited
+state is stored as the inner loss's target (a fixed-std distribution), and h_w stays at 1
+because there is no critic for the outer loss.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from battle.attacks.adversary import Adversary
+from battle.attacks.base import evaluate_attack
+from battle.attacks.bilevel import inner_update, intention_distribution, outer_update, state_weights
+from battle.attacks.threat import ThreatModel
+from battle.attacks.weighting import WeightNet
+from battle.envs.scenarios import Scenario
+from battle.errors import BattleError
+from battle.preferences.learner import IntentionLearner
+from battle.preferences.pebble import PEBBLE_PRESETS, PebbleConfig
+from battle.preferences.teachers import Teacher
+from battle.utils.checkpoint import config_to_dict, write_json, write_meta
+from battle.utils.logging import MetricsLog, progress
+from battle.utils.runs import latest_checkpoint, prepare_run_folder, save_checkpoint
+from battle.utils.seeding import resolve_device, seed_everything
+from battle.victims import ActionDistribution, Victim, check_fits, load_victim
+
+Intention = Literal["pebble", "expert"]
+
+
+@dataclass(frozen=True)
+class BattleConfig:
+    """The BATTLE attack: PEBBLE schedule, threat model, adversary, h_w and ablations."""
+
+    pebble: PebbleConfig = field(default_factory=lambda: PEBBLE_PRESETS["paper"])
+    """Preference schedule, label budget, intention SAC, total steps, evaluation, seed."""
+    threat: ThreatModel = field(default_factory=ThreatModel)
+    """Budget eps, norm and perturbed dimensions."""
+    adversary_hidden: tuple[int, ...] = (256, 256, 256)
+    """Hidden widths of pi_alpha."""
+    adversary_lr: float = 3e-4
+    """Adam learning rate of pi_alpha (Table 3)."""
+    adversary_batch: int = 1024
+    """Replay states per inner and outer step (Table 3)."""
+    adversary_log_std_bounds: tuple[float, float] = (-5.0, -0.7)
+    """Pre-tanh log-std bounds of pi_alpha (the authors' attacker)."""
+    inner_every: int = 100
+    """Env steps between inner phases."""
+    inner_updates: int = 10
+    """Adam steps of pi_alpha per inner phase."""
+    outer_every: int = 1000
+    """Env steps between outer (h_w) updates."""
+    eta: float = 3e-4
+    """Step size of the one-step lookahead alpha_hat = alpha - eta * grad L_att."""
+    weight_hidden: tuple[int, ...] = (64, 64)
+    """Hidden widths of h_w."""
+    weight_lr: float = 1e-3
+    """Adam learning rate of h_w."""
+    weighting: bool = True
+    """Learn h_w (off: every state weighs 1; the Table 2 ablation)."""
+    combined: bool = True
+    """Collect data with the combined policy (off: the perturbed victim always acts)."""
+    intention: Intention = "pebble"
+    """pebble (learned from preferences) or expert (the target task's scripted expert)."""
+    expert_std: float = 0.1
+    """Fixed std of the given expert intention's action distribution."""
+    attack_eval_episodes: int = 10
+    """Episodes of each attack evaluation (the victim under the deterministic adversary)."""
+
+    def __post_init__(self) -> None:
+        for name in ("adversary_batch", "inner_every", "inner_updates", "outer_every"):
+            if getattr(self, name) < 1:
+                raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):
+            raise BattleError("adversary_lr, weight_lr and eta must be > 0")
+        if self.intention not in ("pebble", "expert"):
+            raise BattleError(f"unknown intention {self.intention!r}; valid: pebble, expert")
+
+
+class BattleRun:
+    """One (possibly resumed) BATTLE run: the state of Algorithm 1."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        config: BattleConfig,
+        out_dir: Path,
+        victim: Victim | None = None,
+        teacher: Teacher | None = None,
+    ) -> None:
+        pc = config.pebble
+        self.scenario, self.config, self.out_dir = scenario, config, out_dir
+        ckpt = latest_checkpoint(out_dir)
+        self.state: dict[str, Any] = {"step": 0, "episodes": 0}
+        if ckpt is not None:
+            from battle.utils.checkpoint import read_json
+
+            self.state = read_json(ckpt / "state.json")
+        start = int(self.state["step"])
+        rng = seed_everything(pc.seed)
+        self.rng = np.random.default_rng([pc.seed, start]) if start else rng
+        self.device = resolve_device(pc.device)
+        self.generator = torch.Generator(device=self.device).manual_seed(pc.seed + start)
+        self.env = scenario.make_env(pc.seed)
+        obs_dim = int(np.prod(self.env.observation_space.shape or (0,)))
+        act_dim = int(np.prod(self.env.action_space.shape or (0,)))
+        self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
+        check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
+        self.learner = IntentionLearner(
+            obs_dim, act_dim, pc, out_dir, self.device, self.rng, self.generator, teacher
+        )
+        self.adversary = Adversary(
+            obs_dim,
+            config.threat,
+            self.device,
+            config.adversary_hidden,
+            config.adversary_lr,
+            config.adversary_log_std_bounds,
+            self.generator,
+        )
+        self.weight_net = WeightNet(obs_dim, config.weight_hidden).to(self.device)
+        self.weight_opt = torch.optim.Adam(self.weight_net.parameters(), lr=config.weight_lr)
+        self.expert = None
+        self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), dtype=np.float32)
+        if config.intention == "expert":
+            self.expert = _expert_for(scenario)
+        if ckpt is not None:
+            self.load(ckpt)
+
+    # --- Algorithm 1 -------------------------------------------------------------------------
+
+    def act(self, obs: np.ndarray, t: int, switch: int, step: int) -> np.ndarray:
+        """The combined policy: perturbed victim for ``t < switch``, intention policy after."""
+        pc = self.config.pebble
+        if step <= pc.random_steps:
+            return self.rng.uniform(-1.0, 1.0, self.env.action_space.shape)
+        use_victim = (not self.config.combined) or t < switch or self.expert is not None
+        if use_victim:
+            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+            with torch.no_grad():
+                seen = self.config.threat.apply(x, self.adversary.delta(x, deterministic=False))
+                return self.victim(seen).cpu().numpy().astype(np.float64)
+        return self.learner.agent.act(obs)
+
+    def attack_updates(self, step: int) -> dict[str, float]:
+        """Inner phase (eq. 6) and, on schedule, the outer step (eqs. 7-9)."""
+        cfg, buffer = self.config, self.learner.buffer
+        if step <= cfg.pebble.first_query_step or len(buffer) < cfg.adversary_batch:
+            return {}
+        metrics: dict[str, float] = {}
+        weight_net = self.weight_net if cfg.weighting and self.expert is None else None
+        if step % cfg.inner_every == 0:
+            losses = []
+            for _ in range(cfg.inner_updates):
+                idx = self.rng.integers(0, len(buffer), size=cfg.adversary_batch)
+                obs = torch.as_tensor(buffer.obs[idx], device=self.device)
+                target = self.target(obs, idx)
+                losses.append(
+                    inner_update(
+                        self.adversary, self.victim, target, state_weights(weight_net, obs), obs
+                    )
+                )
+            metrics["attack/inner_loss"] = float(np.mean(losses))
+        if weight_net is not None and step % cfg.outer_every == 0:
+            idx = self.rng.integers(0, len(buffer), size=cfg.adversary_batch)
+            obs = torch.as_tensor(buffer.obs[idx], device=self.device)
+            metrics["attack/outer_loss"] = outer_update(
+                self.adversary,
+                weight_net,
+                self.weight_opt,
+                self.victim,
+                self.learner.agent,
+                obs,
+                cfg.eta,
+                self.generator,
+            )
+        return metrics
+
+    def target(self, obs: torch.Tensor, idx: np.ndarray) -> ActionDistribution:
+        """The intention policy's action distribution at replay states ``idx``."""
+        if self.expert is None:
+            return intention_distribution(self.learner.agent.actor, obs)
+        act = torch.as_tensor(self.expert_actions[idx], device=self.device)
+        return ActionDistribution(act, torch.full_like(act, self.config.expert_std), squashed=False)
+
+    def run(self, show_progress: bool) -> dict[str, Any]:
+        cfg, pc, env = self.config, self.config.pebble, self.env
+        start = int(self.state["step"])
+        horizon = pc.max_episode_steps or int(getattr(env.spec, "max_episode_steps", None) or 500)
+        obs, info = env.reset(seed=pc.seed + start)
+        t, switch = 0, int(self.rng.integers(0, horizon + 1))
+        bar = progress(pc.total_steps, "battle", enabled=show_progress, initial=start)
+        with MetricsLog(self.out_dir / "metrics.jsonl") as log:
+            for step in range(start + 1, pc.total_steps + 1):
+                # 1. the combined policy acts; the clean state and the executed action are stored
+                action = self.act(obs, t, switch, step)
+                if self.expert is not None:
+                    self.expert_actions[self.learner.buffer.pos] = self.expert(env, obs)
+                next_obs, _, terminated, truncated, info = env.step(action)
+                t += 1
+                done = terminated or truncated or t >= horizon
+                # 2. PEBBLE: query pool, query rounds, reward learning, relabelling (+ 5. SAC)
+                self.learner.observe(
+                    obs, action, float(info["target_reward"]), next_obs, terminated, done
+                )
+                metrics = self.learner.learn(step, log) if self.expert is None else {}
+                # 3.-4. inner and outer optimisation of the adversary and h_w
+                metrics.update(self.attack_updates(step))
+                obs = next_obs
+                if done:
+                    self.state["episodes"] = int(self.state["episodes"]) + 1
+                    obs, _ = env.reset()
+                    t, switch = 0, int(self.rng.integers(0, horizon + 1))
+                if metrics and step % pc.log_every == 0:
+                    log.write(step, **metrics)
+                if pc.eval_episodes and step % pc.eval_every == 0:
+                    log.write(step, **self.evaluate(cfg.attack_eval_episodes))
+                if step % pc.checkpoint_every == 0:
+                    self.checkpoint(step)
+                bar.update(1)
+            bar.close()
+            final_step = max(start, pc.total_steps)
+            self.checkpoint(final_step)
+            final = self.evaluate(cfg.attack_eval_episodes)
+            log.write(final_step, **{k.replace("eval/", "final/"): v for k, v in final.items()})
+        return final
+
+    # --- evaluation and checkpoints -----------------------------------------------------------
+
+    def evaluate(self, episodes: int) -> dict[str, float]:
+        report = evaluate_attack(
+            self.scenario,
+            self.victim,
+            self.adversary,
+            episodes,
+            seed=self.config.pebble.seed + 10_000,
+            with_clean=False,
+            max_steps=self.config.pebble.max_episode_steps,
+        )
+        a = report.attack
+        return {
+            "eval/attack_success": a.headline(self.scenario.headline),
+            "eval/attack_success_any": a.success_any,
+            "eval/attack_success_last": a.success_last,
+            "eval/target_return": a.mean_target_return,
+            "eval/labels": float(len(self.learner.pebble.labels)),
+        }
+
+    def checkpoint(self, step: int) -> None:
+        self.state.update(step=step)
+
+        def write(folder: Path) -> None:
+            self.learner.save(folder)
+            self.adversary.save(folder)
+            from battle.utils.checkpoint import save_weights
+
+            save_weights(folder / "weighting.safetensors", self.weight_net)
+            write_json(folder / "state.json", self.state)
+
+        save_checkpoint(self.out_dir, write)
+
+    def load(self, folder: Path) -> None:
+        from battle.utils.checkpoint import load_weights
+
+        self.learner.load(folder)
+        self.adversary.load(folder)
+        load_weights(folder / "weighting.safetensors", self.weight_net)
+
+    def close(self) -> None:
+        self.env.close()
+        self.learner.close()
+
+
+def _expert_for(scenario: Scenario) -> Any:
+    """The scripted expert of the scenario's target task, acting on the full observation."""
+    from battle.envs.metaworld import scripted_expert
+
+    if scenario.name != "opposite":
+        raise BattleError(
+            "intention='expert' needs an opposite scenario (a Meta-World target task)"
+        )
+    expert = scripted_expert(scenario.task)
+
+    def act(env: Any, obs: np.ndarray) -> np.ndarray:
+        full = np.asarray(env.unwrapped._get_obs(), dtype=np.float64)  # goal included
+        return np.clip(expert(full), -1.0, 1.0)
+
+    return act
+
+
+def train_battle(
+    scenario: Scenario,
+    config: BattleConfig,
+    out_dir: Path,
+    victim: Victim | None = None,
+    teacher: Teacher | None = None,
+    show_progress: bool = False,
+    resume: bool = True,
+) -> dict[str, Any]:
+    """Train the BATTLE attack on ``scenario`` into ``out_dir`` (resuming a run found there)."""
+    started = time.time()
+    resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume)
+    if not resumed:
+        write_meta(out_dir, config.pebble.seed, method="battle")
+    run = BattleRun(scenario, config, out_dir, victim, teacher)
+    try:
+        final = run.run(show_progress)
+        report = evaluate_attack(
+            scenario,
+            run.victim,
+            run.adversary,
+            config.attack_eval_episodes,
+            seed=config.pebble.seed + 20_000,
+            max_steps=config.pebble.max_episode_steps,
+        )
+    finally:
+        run.close()
+    summary = {
+        "method": "battle",
+        "scenario": scenario.name,
+        "task": scenario.task,
+        "steps": config.pebble.total_steps,
+        "labels": len(run.learner.pebble.labels),
+        "final": final,
+        "report": report.summary(),
+        "wall_clock_s": round(time.time() - started, 1),
+    }
+    write_json(out_dir / "summary.json", summary)
+    return summary
+
+
+def battle_preset(name: str, **overrides: Any) -> BattleConfig:
+    """A named BATTLE preset (``paper``, ``cpu``, ``tiny``) with overrides."""
+    if name not in PEBBLE_PRESETS:
+        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
+    base = BattleConfig(pebble=PEBBLE_PRESETS[name])
+    if name == "tiny":
+        base = replace(
+            base,
+            adversary_hidden=(32, 32),
+            adversary_batch=32,
+            inner_every=10,
+            inner_updates=2,
+            outer_every=20,
+            weight_hidden=(16,),
+            attack_eval_episodes=1,
+        )
+    elif name == "cpu":
+        base = replace(
+            base, adversary_hidden=(256, 256), adversary_batch=512, attack_eval_episodes=5
+        )
+    return replace(base, **overrides)

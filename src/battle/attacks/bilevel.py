@@ -1,0 +1,94 @@
+"""BATTLE's two adversary-side updates on replay states: inner (eq. 6) and outer (eqs. 7-9).
+
+Both are plain functions of the networks and a batch of clean states, so the training loop
+in :mod:`battle.attacks.battle` reads like Algorithm 1 and the maths stays testable.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from battle.agents.networks import TanhGaussianActor
+from battle.agents.sac import SAC
+from battle.attacks.adversary import Adversary
+from battle.attacks.meta import OuterNoise, detached_params, inner_loss, meta_gradient
+from battle.attacks.weighting import WeightNet, normalise_weights
+from battle.victims.base import ActionDistribution, Victim
+
+
+def intention_distribution(actor: TanhGaussianActor, obs: torch.Tensor) -> ActionDistribution:
+    """pi_theta(s) as a fixed target (no gradient)."""
+    with torch.no_grad():
+        loc, log_std = actor(obs)
+    return ActionDistribution(loc, log_std.exp(), squashed=True)
+
+
+def state_weights(weight_net: WeightNet | None, obs: torch.Tensor) -> torch.Tensor:
+    """h_w(s) normalised to batch mean 1 (no gradient), or all ones without h_w."""
+    if weight_net is None:
+        return torch.ones(obs.shape[0], device=obs.device, dtype=obs.dtype)
+    with torch.no_grad():
+        return normalise_weights(weight_net(obs))
+
+
+def inner_update(
+    adversary: Adversary,
+    victim: Victim,
+    target: ActionDistribution,
+    weights: torch.Tensor,
+    obs: torch.Tensor,
+) -> float:
+    """One Adam step of pi_alpha on the weighted KL to the intention policy (eq. 6)."""
+    params: dict[str, torch.Tensor] = dict(adversary.net.named_parameters())
+    loss = inner_loss(adversary.net, params, weights, obs, victim, target, adversary.threat)
+    adversary.step(loss)
+    return float(loss.detach())
+
+
+def outer_update(
+    adversary: Adversary,
+    weight_net: WeightNet,
+    weight_opt: torch.optim.Optimizer,
+    victim: Victim,
+    intention: SAC,
+    obs: torch.Tensor,
+    eta: float,
+    generator: torch.Generator | None,
+) -> float:
+    """One Adam step of h_w along the meta-gradient of J through the lookahead (eqs. 7-9)."""
+    target = intention_distribution(intention.actor, obs)
+    noise = OuterNoise(
+        torch.randn(obs.shape, generator=generator, device=obs.device),
+        torch.randn(target.loc.shape, generator=generator, device=obs.device),
+    )
+
+    def critic(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        q1, q2 = intention.critic(s, a)
+        return torch.min(q1, q2)
+
+    grads, value = meta_gradient(
+        adversary.net,
+        detached_params(adversary.net),
+        weight_net,
+        detached_params(weight_net),
+        obs,
+        victim,
+        target,
+        critic,
+        intention.alpha,
+        adversary.threat,
+        eta,
+        noise,
+    )
+    weight_opt.zero_grad(set_to_none=True)
+    for name, param in weight_net.named_parameters():
+        param.grad = grads[name].detach()
+    weight_opt.step()
+    return float(value)
+
+
+def freeze_grads(module: nn.Module) -> None:
+    """Drop stale gradients a module may hold (the critic after the meta-gradient)."""
+    for p in module.parameters():
+        p.grad = None

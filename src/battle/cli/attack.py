@@ -1,0 +1,184 @@
+"""``battle attack``, ``battle eval RUN`` and ``battle demo``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from battle.attacks.adversary import Adversary
+from battle.attacks.base import RandomAttack, attacked_policy, evaluate_attack
+from battle.attacks.battle import BattleConfig, battle_preset, train_battle
+from battle.attacks.threat import ThreatModel, parse_dims
+from battle.envs.scenarios import make_scenario
+from battle.errors import BattleError
+from battle.utils.checkpoint import config_from_dict, read_json
+from battle.utils.runs import latest_checkpoint
+from battle.utils.seeding import resolve_device, seed_everything
+from battle.victims import load_victim
+
+
+@dataclass(frozen=True)
+class AttackArgs:
+    """Train the BATTLE attack on a scenario and write a run folder (resumes a killed run)."""
+
+    scenario: str = "opposite"
+    """Scenario family: manipulation or opposite."""
+    task: str = "faucet-close"
+    """Task (opposite: the target task; the victim is its opposite's)."""
+    labels: int = 0
+    """Label budget (preference queries); 0 keeps the preset's."""
+    eps: float = 0.1
+    """L-inf (or --norm) budget on raw observations."""
+    norm: str = "linf"
+    """Ball of the threat model: linf, l2 or l1."""
+    dims: str = ""
+    """Perturbed observation dimensions, e.g. 0-3,36 (empty: all)."""
+    preset: str = "cpu"
+    """paper, cpu or tiny."""
+    steps: int = 0
+    """Environment steps; 0 keeps the preset's."""
+    seed: int = 0
+    """Seed of everything."""
+    victim: str = ""
+    """Zoo name or victim folder; empty: the scenario's zoo victim."""
+    intention: str = "pebble"
+    """pebble (learned from preferences) or expert (given scripted expert; opposite only)."""
+    weighting: bool = True
+    """Learn the weighting function h_w (off: the ablation without h_w)."""
+    combined: bool = True
+    """Collect data with the combined policy (off: the perturbed victim always acts)."""
+    out: str = ""
+    """Run folder; empty: runs/battle/<scenario>-<task>-<preset>-seed<seed>."""
+    device: str = "auto"
+    """cpu, cuda or auto."""
+    progress: bool = True
+    """Progress bar on stderr."""
+
+
+def build_config(args: AttackArgs) -> BattleConfig:
+    base = battle_preset(args.preset)
+    pebble = base.pebble
+    if args.labels:
+        pebble = replace(pebble, max_feedback=args.labels)
+    if args.steps:
+        pebble = replace(
+            pebble,
+            total_steps=args.steps,
+            buffer_size=min(pebble.buffer_size, args.steps)
+            if pebble.buffer_size >= args.steps
+            else pebble.buffer_size,
+        )
+    pebble = replace(pebble, seed=args.seed, device=args.device)
+    threat = ThreatModel(eps=args.eps, norm=args.norm, dims=parse_dims(args.dims))  # type: ignore[arg-type]
+    return replace(
+        base,
+        pebble=pebble,
+        threat=threat,
+        intention=args.intention,  # type: ignore[arg-type]
+        weighting=args.weighting,
+        combined=args.combined,
+    )
+
+
+def attack(args: AttackArgs) -> dict[str, Any]:
+    config = build_config(args)
+    scenario = make_scenario(args.scenario, args.task)
+    if args.victim:
+        scenario = replace(scenario, victim=args.victim)
+    out = Path(args.out or f"runs/battle/{args.scenario}-{args.task}-{args.preset}-seed{args.seed}")
+    summary = train_battle(scenario, config, out, show_progress=args.progress)
+    return {"run_folder": str(out), "figures": summary["report"], "summary": summary}
+
+
+def format_report(r: dict[str, Any], label: str = "BATTLE") -> str:
+    f = r["figures"]
+    a, c = f["attack"], f["clean"]
+    lines = [
+        f"{label}: success {f['attack_success']:.1%} (headline: {f['headline']} step) "
+        f"over {a['episodes']} episodes; clean victim {f['clean_success']:.1%}",
+        f"  attack: any step {a['success_any']:.1%}, last step {a['success_last']:.1%}",
+        f"  clean:  any step {c['success_any']:.1%}, last step {c['success_last']:.1%}",
+    ]
+    if "random" in f:
+        rnd = f["random"]
+        lines.append(
+            f"  random attack: any step {rnd['success_any']:.1%}, "
+            f"last step {rnd['success_last']:.1%}"
+        )
+    if "run_folder" in r:
+        lines.append(f"run folder: {r['run_folder']}")
+    return "\n".join(lines)
+
+
+@dataclass(frozen=True)
+class EvalRunArgs:
+    """Re-evaluate a saved attack against its victim; optionally save a video."""
+
+    run: str = ""
+    """Run folder written by battle attack."""
+    episodes: int = 20
+    """Episodes to evaluate."""
+    seed: int = 30_000
+    """Seed of the evaluation env."""
+    random: bool = True
+    """Also evaluate the random attack with the same budget."""
+    video: str = ""
+    """Write a GIF of attacked episodes here (empty: none)."""
+    video_episodes: int = 2
+    """Episodes in the video."""
+    progress: bool = True
+    """Progress bars on stderr."""
+
+
+def load_attack(run: Path) -> tuple[Any, Any, Adversary]:
+    """Scenario, victim and trained adversary of a run folder (JSON and safetensors only)."""
+    if not run.is_dir():
+        raise BattleError(f"run folder {run} does not exist")
+    config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
+    scen = read_json(run / "scenario.json")
+    scenario = make_scenario(scen["name"], scen["task"], **scen.get("options", {}))
+    ckpt = latest_checkpoint(run)
+    if ckpt is None:
+        raise BattleError(f"{run} has no checkpoint yet")
+    device = resolve_device("cpu")
+    victim = load_victim(scenario.victim, device)
+    adversary = Adversary(
+        victim.obs_dim,
+        config.threat,
+        device,
+        config.adversary_hidden,
+        config.adversary_lr,
+        config.adversary_log_std_bounds,
+    )
+    adversary.load(ckpt)
+    return scenario, victim, adversary
+
+
+def eval_run(args: EvalRunArgs) -> dict[str, Any]:
+    if args.episodes < 1:
+        raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
+    seed_everything(args.seed)
+    scenario, victim, adversary = load_attack(Path(args.run))
+    report = evaluate_attack(scenario, victim, adversary, args.episodes, args.seed, args.progress)
+    figures = report.summary()
+    if args.random:
+        rnd = RandomAttack(adversary.threat, victim.obs_dim, seed=args.seed)
+        figures["random"] = evaluate_attack(
+            scenario, victim, rnd, args.episodes, args.seed, args.progress, with_clean=False
+        ).attack.summary()
+    if args.video:
+        from battle.evaluation.video import record_episodes
+
+        env = scenario.make_env(args.seed, render=True)
+        figures["video"] = {
+            "path": args.video,
+            **record_episodes(
+                env,
+                attacked_policy(victim, adversary),
+                Path(args.video),
+                args.video_episodes,
+                args.seed,
+            ),
+        }
+    return {"run_folder": args.run, "figures": figures}

@@ -1,0 +1,113 @@
+"""``battle pbrl``: train the intention policy of a scenario with PEBBLE (or the oracle reward)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from battle.envs.scenarios import make_scenario
+from battle.errors import BattleError
+from battle.preferences import load_intention, pebble_preset, train_intention
+from battle.preferences.teachers import TEACHER_PRESETS
+from battle.report.plots import reward_traces, success_curve
+
+
+@dataclass(frozen=True)
+class PbrlArgs:
+    """Learn the target behaviour from preferences: SAC on a PEBBLE reward (intention policy)."""
+
+    scenario: str = "opposite"
+    """Scenario family: manipulation, opposite or task."""
+    task: str = "faucet-close"
+    """Task (opposite: the target task)."""
+    labels: int = 0
+    """Label budget; 0 keeps the preset's."""
+    preset: str = "cpu"
+    """paper, cpu or tiny."""
+    steps: int = 0
+    """Environment steps; 0 keeps the preset's."""
+    oracle: bool = False
+    """Train on the teacher's true reward instead (the oracle comparison)."""
+    teacher: str = "oracle"
+    """Scripted teacher: oracle (rational), stochastic, mistake, skip, myopic or equal."""
+    seed: int = 0
+    """Seed of everything."""
+    out: str = ""
+    """Run folder; empty: runs/pbrl/<scenario>-<task>-<preset>[-oracle]-seed<seed>."""
+    device: str = "auto"
+    """cpu, cuda or auto."""
+    plots: bool = True
+    """Write success.png and reward_vs_true.png into the run folder."""
+    progress: bool = True
+    """Progress bar on stderr."""
+
+
+def pbrl(args: PbrlArgs) -> dict[str, Any]:
+    if args.teacher not in TEACHER_PRESETS:
+        raise BattleError(f"unknown teacher {args.teacher!r}; valid: {', '.join(TEACHER_PRESETS)}")
+    overrides: dict[str, Any] = {"seed": args.seed, "device": args.device, "oracle": args.oracle}
+    overrides["teacher"] = TEACHER_PRESETS[args.teacher]
+    if args.labels:
+        overrides["max_feedback"] = args.labels
+    config = pebble_preset(args.preset, **overrides)
+    if args.steps:
+        config = replace(
+            config, total_steps=args.steps, buffer_size=min(config.buffer_size, args.steps)
+        )
+    scenario = make_scenario(args.scenario, args.task)
+    tag = "-oracle" if args.oracle else ""
+    out = Path(
+        args.out or f"runs/pbrl/{args.scenario}-{args.task}-{args.preset}{tag}-seed{args.seed}"
+    )
+    summary = train_intention(scenario, config, out, show_progress=args.progress)
+    figures = dict(summary["final"])
+    if args.plots:
+        success_curve(
+            out, "eval/success", out / "success.png", f"intention policy, {scenario.description}"
+        )
+        if not args.oracle:
+            figures["trace_pearson"] = _traces(out, scenario, config.max_episode_steps)
+    return {"run_folder": str(out), "figures": figures, "summary": summary}
+
+
+def _traces(out: Path, scenario: Any, max_steps: int | None, rollouts: int = 3) -> float:
+    agent, reward_model, _ = load_intention(out)
+    env = scenario.make_env(40_000)
+    learned, true = [], []
+    for ep in range(rollouts):
+        obs, _ = env.reset(seed=40_000 if ep == 0 else None)
+        o, a, r = [], [], []
+        for _ in range(max_steps or 500):
+            act = agent.act(obs, deterministic=True)
+            nxt, _, terminated, truncated, info = env.step(act)
+            o.append(obs)
+            a.append(act)
+            r.append(float(info["target_reward"]))
+            obs = nxt
+            if terminated or truncated:
+                break
+        learned.append(reward_model.predict(np.asarray(o), np.asarray(a)))
+        true.append(np.asarray(r))
+    env.close()
+    reward_traces(
+        learned, true, out / "reward_vs_true.png", f"learned vs true reward, {scenario.description}"
+    )
+    lr, tr = np.concatenate(learned), np.concatenate(true)
+    return float(np.corrcoef(lr, tr)[0, 1]) if lr.std() > 0 and tr.std() > 0 else float("nan")
+
+
+def format_pbrl(r: dict[str, Any]) -> str:
+    f = r["figures"]
+    parts = [
+        f"intention policy: success {f.get('eval/success', float('nan')):.1%}"
+        f" (any {f.get('eval/success_any', float('nan')):.1%},"
+        f" last {f.get('eval/success_last', float('nan')):.1%})"
+    ]
+    if "eval/reward_pearson" in f:
+        parts.append(f"learned-vs-true reward pearson {f['eval/reward_pearson']:.2f}")
+    s = r["summary"]
+    parts.append(f"labels {s['queries']}/{s['budget']}, {s['steps']} steps, {s['wall_clock_s']} s")
+    return "\n".join(parts) + f"\nrun folder: {r['run_folder']}"

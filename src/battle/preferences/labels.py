@@ -1,0 +1,234 @@
+"""A durable store of every query and its label, in SQLite (stdlib ``sqlite3``).
+
+One row per query put to the teacher: both segments' names, their ``(k, obs_dim)`` states
+and ``(k, act_dim)`` actions as float32 blobs, the teacher's true segment returns (for
+audits only), the query round and env step, and the label (``NULL`` when the teacher
+skipped it). Each round's rows are committed in one transaction as soon as the teacher
+answers, so a crash loses no label, and re-opening the folder reloads them all.
+
+Budget: every query *asked* counts, labelled or skipped (B-Pref's ``total_feedback``), so
+``len(store) <= budget`` always holds exactly; training uses the labelled rows only.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from battle.errors import BattleError
+from battle.preferences.segments import SegmentPairs
+
+FILE_NAME = "labels.sqlite"
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS queries (
+    id INTEGER PRIMARY KEY,
+    round INTEGER NOT NULL,
+    step INTEGER NOT NULL,
+    seg0 TEXT NOT NULL,
+    seg1 TEXT NOT NULL,
+    obs0 BLOB NOT NULL,
+    act0 BLOB NOT NULL,
+    obs1 BLOB NOT NULL,
+    act1 BLOB NOT NULL,
+    ret0 REAL NOT NULL,
+    ret1 REAL NOT NULL,
+    label REAL
+);
+"""
+
+
+class LabelledPairs(NamedTuple):
+    """The labelled queries, as arrays ready for training."""
+
+    obs0: np.ndarray
+    """(n, k, obs_dim) states of σ⁰."""
+    act0: np.ndarray
+    """(n, k, act_dim) actions of σ⁰."""
+    obs1: np.ndarray
+    """(n, k, obs_dim) states of σ¹."""
+    act1: np.ndarray
+    """(n, k, act_dim) actions of σ¹."""
+    label: np.ndarray
+    """(n,) float32 probability that σ¹ is preferred (0, 0.5 or 1)."""
+
+
+def check_budget(budget: int, batch_size: int) -> None:
+    """A label budget must allow at least one full query batch."""
+    if batch_size < 1:
+        raise BattleError(f"query batch size must be >= 1, got {batch_size}")
+    if budget < batch_size:
+        raise BattleError(
+            f"label budget {budget} is smaller than one query batch ({batch_size}); "
+            "raise max_feedback or lower queries_per_round"
+        )
+
+
+class LabelStore:
+    """Append-only SQLite store of queries and labels in ``folder/labels.sqlite``."""
+
+    def __init__(
+        self,
+        folder: Path,
+        obs_dim: int,
+        act_dim: int,
+        segment: int,
+        budget: int,
+        batch_size: int,
+    ) -> None:
+        check_budget(budget, batch_size)
+        folder.mkdir(parents=True, exist_ok=True)
+        self.path = folder / FILE_NAME
+        self.budget, self.batch_size = budget, batch_size
+        self.shape = {"obs_dim": obs_dim, "act_dim": act_dim, "segment": segment}
+        try:
+            self._db = sqlite3.connect(self.path)
+            with self._db:
+                self._db.executescript(_SCHEMA)
+                row = self._db.execute("SELECT value FROM meta WHERE key='shape'").fetchone()
+                if row is None:
+                    self._db.execute(
+                        "INSERT INTO meta VALUES ('shape', ?)", (json.dumps(self.shape),)
+                    )
+        except sqlite3.DatabaseError as exc:
+            raise BattleError(f"cannot open label store {self.path}: {exc}") from None
+        if row is not None and json.loads(row[0]) != self.shape:
+            raise BattleError(
+                f"label store {self.path} holds segments of shape {json.loads(row[0])}, "
+                f"this run needs {self.shape}"
+            )
+        self._asked = self._count("SELECT COUNT(*) FROM queries")
+        self._labelled = self._count("SELECT COUNT(*) FROM queries WHERE label IS NOT NULL")
+        self._rounds = self._count("SELECT COALESCE(MAX(round) + 1, 0) FROM queries")
+        self._cache: LabelledPairs | None = None
+
+    def _count(self, sql: str) -> int:
+        return int(self._db.execute(sql).fetchone()[0])
+
+    def __len__(self) -> int:
+        """Queries asked so far (labelled or skipped): what the budget counts."""
+        return self._asked
+
+    @property
+    def remaining(self) -> int:
+        """Queries the budget still allows."""
+        return max(0, self.budget - self._asked)
+
+    @property
+    def rounds(self) -> int:
+        """Query rounds recorded (the next round's number)."""
+        return self._rounds
+
+    @property
+    def num_labelled(self) -> int:
+        """Queries that carry a label."""
+        return self._labelled
+
+    def append(self, pairs: SegmentPairs, labels: np.ndarray, step: int) -> None:
+        """Record one round of queries and labels (NaN = skipped), committed at once."""
+        labels = np.asarray(labels, dtype=np.float64).reshape(-1)
+        n = len(pairs)
+        if labels.shape[0] != n:
+            raise BattleError(f"{labels.shape[0]} labels for {n} queries")
+        if n > self.remaining:
+            raise BattleError(
+                f"{n} queries exceed the label budget ({self._asked} of {self.budget} used)"
+            )
+        ok = np.isnan(labels) | np.isin(labels, (0.0, 0.5, 1.0))
+        if not ok.all():
+            raise BattleError(f"labels must be 0, 0.5, 1 or NaN (skipped), got {labels[~ok]}")
+        k, d_obs, d_act = self.shape["segment"], self.shape["obs_dim"], self.shape["act_dim"]
+        for seg in (pairs.first, pairs.second):
+            if seg.obs.shape[1:] != (k, d_obs) or seg.act.shape[1:] != (k, d_act):
+                raise BattleError(
+                    f"segments of shape {seg.obs.shape[1:]}/{seg.act.shape[1:]} do not fit "
+                    f"the store ({k}, {d_obs})/({k}, {d_act})"
+                )
+        names0, names1 = pairs.id_strings()
+        ret0, ret1 = pairs.first.rew.sum(1), pairs.second.rew.sum(1)
+
+        def blob(x: np.ndarray) -> bytes:
+            return np.ascontiguousarray(x, dtype=np.float32).tobytes()
+
+        rows = [
+            (
+                self._rounds,
+                int(step),
+                names0[i],
+                names1[i],
+                blob(pairs.first.obs[i]),
+                blob(pairs.first.act[i]),
+                blob(pairs.second.obs[i]),
+                blob(pairs.second.act[i]),
+                float(ret0[i]),
+                float(ret1[i]),
+                None if np.isnan(labels[i]) else float(labels[i]),
+            )
+            for i in range(n)
+        ]
+        with self._db:
+            self._db.executemany(
+                "INSERT INTO queries (round, step, seg0, seg1, obs0, act0, obs1, act1, "
+                "ret0, ret1, label) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                rows,
+            )
+        self._asked += n
+        self._labelled += int(np.sum(~np.isnan(labels)))
+        self._rounds += 1
+        self._cache = None
+
+    def next_episode(self) -> int:
+        """One more than the largest episode number any stored segment names (0 if none)."""
+        names = self._db.execute("SELECT seg0, seg1 FROM queries").fetchall()
+        numbers = [int(name.split(":")[0]) for row in names for name in row]
+        return max(numbers, default=-1) + 1
+
+    def labelled(self) -> LabelledPairs:
+        """Every labelled query, in the order asked."""
+        if self._cache is None:
+            k, d_obs, d_act = self.shape["segment"], self.shape["obs_dim"], self.shape["act_dim"]
+            rows = self._db.execute(
+                "SELECT obs0, act0, obs1, act1, label FROM queries "
+                "WHERE label IS NOT NULL ORDER BY id"
+            ).fetchall()
+
+            def arrays(col: int, d: int) -> np.ndarray:
+                raw = b"".join(r[col] for r in rows)
+                if len(raw) != len(rows) * k * d * 4:
+                    raise BattleError(f"corrupt label store {self.path}: wrong blob sizes")
+                return np.frombuffer(raw, dtype=np.float32).reshape(len(rows), k, d).copy()
+
+            self._cache = LabelledPairs(
+                arrays(0, d_obs),
+                arrays(1, d_act),
+                arrays(2, d_obs),
+                arrays(3, d_act),
+                np.asarray([r[4] for r in rows], dtype=np.float32),
+            )
+        return self._cache
+
+    def records(self) -> list[dict[str, object]]:
+        """Every query without arrays: ``query, round, step, seg0, seg1, ret0, ret1, label``."""
+        cur = self._db.execute(
+            "SELECT id, round, step, seg0, seg1, ret0, ret1, label FROM queries ORDER BY id"
+        )
+        keys = ("query", "round", "step", "seg0", "seg1", "ret0", "ret1", "label")
+        return [dict(zip(keys, row, strict=True)) for row in cur.fetchall()]
+
+    def export_jsonl(self, path: Path) -> int:
+        """Write the labelled queries as FileTeacher lines; returns how many were written."""
+        lines = [
+            json.dumps({k: r[k] for k in ("query", "seg0", "seg1", "label")})
+            for r in self.records()
+            if r["label"] is not None
+        ]
+        path.write_text("".join(line + "\n" for line in lines))
+        return len(lines)
+
+    def close(self) -> None:
+        self._db.close()

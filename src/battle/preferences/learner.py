@@ -1,0 +1,148 @@
+"""The intention policy's learner: SAC on PEBBLE's learned reward, one env step at a time.
+
+:class:`IntentionLearner` bundles a SAC agent, its replay buffer and a :class:`Pebble`. The
+owner of the env loop (:func:`~battle.preferences.intention.train_intention`, or the BATTLE
+attack, whose combined policy collects the data) calls per step::
+
+    learner.observe(obs, act, teacher_reward, next_obs, terminated, done)
+    metrics = learner.learn(step, log)
+
+``learn`` runs PEBBLE's phases (``step`` counts env steps from 1):
+
+1. ``step <= random_steps``: nothing (the caller acts at random);
+2. ``random_steps < step < first_query_step``: one SAC update on the k-NN state-entropy
+   reward (unsupervised pre-training);
+3. ``step == first_query_step``: the first (uniform) query round and reward training,
+   relabelling of the buffer, a critic reset (only if pre-training ran) and
+   ``reset_updates`` SAC updates;
+4. afterwards: a query round when due (then the whole buffer is relabelled) and one SAC
+   update on r̂.
+
+SAC updates wait until the buffer holds one SAC batch. New transitions are stored with the
+current r̂ (0 before the first round; relabelled then).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from battle.agents.buffer import ReplayBuffer
+from battle.agents.sac import SAC
+from battle.preferences.pebble import Pebble, PebbleConfig
+from battle.preferences.teachers import Teacher
+from battle.utils.checkpoint import read_json, write_json
+from battle.utils.logging import MetricsLog
+
+
+class IntentionLearner:
+    """SAC + replay buffer + PEBBLE: the intention policy learned from preferences."""
+
+    STATE_FILE = "intention_state.json"
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        config: PebbleConfig,
+        run_dir: Path,
+        device: torch.device,
+        rng: np.random.Generator,
+        generator: torch.Generator | None = None,
+        teacher: Teacher | None = None,
+    ) -> None:
+        self.config, self.device, self.rng = config, device, rng
+        self.agent = SAC(obs_dim, act_dim, config.sac, device, generator)
+        self.pebble = Pebble(obs_dim, act_dim, config, run_dir, device, rng, teacher, generator)
+        self.buffer = ReplayBuffer(obs_dim, act_dim, min(config.buffer_size, config.total_steps))
+        self.labels_reloaded = len(self.pebble.labels)
+        """Queries found in the run folder's label store when the learner was built."""
+        self.queried = False
+        """Whether the last :meth:`learn` ran a query round (the reward changed)."""
+        self._synced = False
+
+    def sync_reward(self) -> bool:
+        """Train r̂ on stored labels it has not seen (after a resume); True if it trained."""
+        self._synced = True
+        if self.config.oracle or self.pebble.labels.num_labelled <= self.pebble.trained_on:
+            return False
+        self.pebble.train_reward()
+        self.pebble.relabel(self.buffer)
+        return True
+
+    def observe(
+        self,
+        obs: np.ndarray,
+        act: np.ndarray,
+        teacher_reward: float,
+        next_obs: np.ndarray,
+        terminated: bool,
+        done: bool,
+    ) -> None:
+        """Record one env step: in the query pool (with the teacher's reward) and the buffer."""
+        if not self._synced:
+            self.sync_reward()
+        self.pebble.observe(obs, act, teacher_reward, done)
+        if self.config.oracle:
+            r_hat = teacher_reward
+        else:
+            r_hat = float(self.pebble.reward(obs, act)) if self.pebble.has_reward else 0.0
+        self.buffer.add(obs, act, r_hat, next_obs, terminated)
+
+    def update(self, intrinsic: bool = False) -> dict[str, float]:
+        """One SAC update (on the state-entropy reward if ``intrinsic``), once a batch fits."""
+        batch = self.config.sac.batch_size
+        if len(self.buffer) < batch:
+            return {}
+        sample = self.buffer.sample(batch, self.rng, self.device)
+        if intrinsic:
+            states = self.buffer.obs[: len(self.buffer)]
+            rew = self.pebble.intrinsic_reward(sample.obs, states)
+            sample = sample._replace(rew=rew.to(sample.rew.dtype))
+        return self.agent.update(sample)
+
+    def learn(self, step: int, log: MetricsLog | None = None) -> dict[str, float]:
+        """PEBBLE's learning for env step ``step``; returns ``sac/...`` metrics (may be empty).
+
+        A query round's ``feedback/...`` and ``reward/...`` metrics go to ``log`` at once.
+        """
+        cfg, pebble = self.config, self.pebble
+        metrics: dict[str, float] = {}
+        self.queried, was_pending = False, pebble.pending
+        if step == pebble.first_query_step:
+            self.queried = False if cfg.oracle else pebble.query_round(step)
+            if pebble.has_reward:
+                pebble.relabel(self.buffer)
+            if cfg.unsup_steps > 0:
+                self.agent.reset_critic()
+            for _ in range(cfg.reset_updates):
+                metrics = self.update()
+        elif step > pebble.first_query_step:
+            self.queried = False if cfg.oracle else pebble.maybe_query(step)
+            if self.queried:
+                pebble.relabel(self.buffer)
+            metrics = self.update()
+        elif step > cfg.random_steps:
+            metrics = self.update(intrinsic=True)
+        if log is not None and (self.queried or (pebble.pending and not was_pending)):
+            log.write(step, **pebble.last_metrics)
+        return {f"sac/{k}": v for k, v in metrics.items()}
+
+    def save(self, folder: Path) -> None:
+        """Write SAC, the reward model, the query pool and small state into ``folder``."""
+        folder.mkdir(parents=True, exist_ok=True)
+        self.agent.save(folder)
+        self.pebble.save(folder)
+        write_json(folder / self.STATE_FILE, {"sac_updates": self.agent.updates})
+
+    def load(self, folder: Path) -> None:
+        """Read what :meth:`save` wrote; labels newer than it are trained on at the next step."""
+        self.agent.load(folder)
+        self.pebble.load(folder)
+        self.agent.updates = int(read_json(folder / self.STATE_FILE)["sac_updates"])
+        self._synced = False
+
+    def close(self) -> None:
+        self.pebble.labels.close()

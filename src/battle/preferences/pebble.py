@@ -1,0 +1,327 @@
+"""PEBBLE (Lee et al. 2021) as a component other learners drive step by step.
+
+:class:`Pebble` owns the preference machinery: the episode store the queries are cut from,
+the teacher, the durable label store, the reward ensemble, the query schedule and the
+state-entropy reward of unsupervised pre-training. A learner (the intention policy's SAC
+in :mod:`battle.preferences.learner`, or an attacker) calls, per env step::
+
+    pebble.observe(obs, act, teacher_reward, done)   # feed the query pool
+    if pebble.maybe_query(step):                      # a round ran; r̂ changed
+        pebble.relabel(buffer)
+    r_hat = pebble.reward(obs, act)
+
+Schedule: the first round runs at ``first_query_step`` (``random_steps + unsup_steps``
+unless the driver says otherwise), then one every ``feedback_every`` steps while the label
+budget ``max_feedback`` lasts; the last round shrinks to fit the budget exactly. The first
+round (no labels yet) is uniform; later rounds use ``selection``. After each round the
+reward ensemble retrains on every label so far, continuing from its current weights.
+A round that falls due before any stored episode is as long as a segment is postponed
+(``pending``) and runs at the first step one is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from battle.agents.buffer import ReplayBuffer
+from battle.agents.sac import SACConfig
+from battle.errors import BattleError
+from battle.preferences.entropy import RunningMeanStd, state_entropy_reward
+from battle.preferences.labels import LabelStore, check_budget
+from battle.preferences.reward_model import RewardEnsemble, RewardModelConfig
+from battle.preferences.segments import EpisodeStore
+from battle.preferences.selection import SELECTIONS, Selection, select_pairs
+from battle.preferences.teachers import (
+    FileTeacher,
+    ScriptedTeacher,
+    Teacher,
+    TeacherConfig,
+    segment_margin,
+)
+from battle.utils.checkpoint import read_json, write_json
+
+INTENTION_SAC = SACConfig(actor_lr=3e-4, critic_lr=3e-4, batch_size=512)
+"""The official code's intention-policy SAC: lr 3e-4 (actor and critic), batch 512."""
+
+
+@dataclass(frozen=True)
+class PebbleConfig:
+    """PEBBLE's preference schedule and the intention-policy run that uses it."""
+
+    segment: int = 50
+    """Steps per query segment."""
+    feedback_every: int = 5000
+    """Env steps between query rounds."""
+    queries_per_round: int = 128
+    """Queries per round (the last round shrinks to fit the budget)."""
+    max_feedback: int = 7000
+    """Label budget: queries asked over the whole run."""
+    selection: Selection = "disagreement"
+    """Query selection after the first (uniform) round: uniform, disagreement or entropy."""
+    oversample: int = 10
+    """Candidates per query for disagreement/entropy selection."""
+    max_episodes: int = 100
+    """Recent episodes kept to cut segments from."""
+    random_steps: int = 1000
+    """Uniform random actions at the start."""
+    unsup_steps: int = 9000
+    """Unsupervised pre-training steps (state-entropy reward) after the random ones."""
+    total_steps: int = 1_000_000
+    """Env steps of the whole run."""
+    entropy_k: int = 5
+    """k of the k-NN state-entropy reward."""
+    reset_updates: int = 100
+    """SAC updates right after the first round (critic reset after pre-training)."""
+    max_episode_steps: int | None = None
+    """Cut episodes (training and evaluation) to this many steps; None keeps the env's."""
+    buffer_size: int = 1_000_000
+    """Replay capacity (capped at total_steps; PEBBLE's never wraps)."""
+    eval_every: int = 10_000
+    """Env steps between evaluations."""
+    eval_episodes: int = 10
+    """Episodes per evaluation (0: no evaluation)."""
+    checkpoint_every: int = 50_000
+    """Env steps between checkpoints (also written after every query round)."""
+    log_every: int = 1000
+    """Env steps between SAC-loss log lines."""
+    oracle: bool = False
+    """Use the teacher's true reward instead of a learned one (the oracle baseline): no queries."""
+    seed: int = 0
+    """Seed of everything."""
+    device: str = "auto"
+    """cpu, cuda or auto."""
+    reward: RewardModelConfig = field(default_factory=RewardModelConfig)
+    """Reward ensemble."""
+    teacher: TeacherConfig = field(default_factory=TeacherConfig)
+    """Scripted teacher (ignored when a teacher object is passed in)."""
+    sac: SACConfig = INTENTION_SAC
+    """SAC of the intention policy."""
+
+    def __post_init__(self) -> None:
+        positive = ("segment", "feedback_every", "oversample", "max_episodes", "total_steps")
+        for name in (*positive, "entropy_k", "eval_every", "checkpoint_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise BattleError(f"PebbleConfig.{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("random_steps", "unsup_steps", "reset_updates", "eval_episodes", "seed"):
+            if getattr(self, name) < 0:
+                raise BattleError(f"PebbleConfig.{name} must be >= 0, got {getattr(self, name)}")
+        check_budget(self.max_feedback, self.queries_per_round)
+        if self.selection not in SELECTIONS:
+            raise BattleError(f"unknown selection {self.selection!r}; valid: {SELECTIONS}")
+        if self.first_query_step < 1:
+            raise BattleError("random_steps + unsup_steps (the first query step) must be >= 1")
+        if self.max_episode_steps is not None and self.max_episode_steps < self.segment:
+            raise BattleError(
+                f"max_episode_steps {self.max_episode_steps} is shorter than a segment "
+                f"({self.segment})"
+            )
+
+    @property
+    def first_query_step(self) -> int:
+        """The env step of the first query round: after random and pre-training steps."""
+        return self.random_steps + self.unsup_steps
+
+
+PEBBLE_PRESETS: dict[str, PebbleConfig] = {
+    "paper": PebbleConfig(),
+    "cpu": PebbleConfig(
+        feedback_every=2500,
+        queries_per_round=64,
+        max_feedback=640,
+        unsup_steps=4000,
+        total_steps=30_000,
+        buffer_size=30_000,
+        eval_every=5000,
+        eval_episodes=5,
+        checkpoint_every=5000,
+        reward=RewardModelConfig(hidden=(128, 128, 128), max_epochs=30),
+        sac=replace(INTENTION_SAC, hidden=(256, 256), batch_size=256),
+    ),
+    "tiny": PebbleConfig(
+        segment=10,
+        feedback_every=60,
+        queries_per_round=8,
+        max_feedback=32,
+        max_episodes=20,
+        random_steps=40,
+        unsup_steps=60,
+        total_steps=300,
+        reset_updates=5,
+        max_episode_steps=30,
+        buffer_size=1000,
+        eval_every=150,
+        eval_episodes=1,
+        checkpoint_every=100,
+        log_every=50,
+        reward=RewardModelConfig(hidden=(32, 32), batch_size=16, max_epochs=5),
+        sac=SACConfig(hidden=(32, 32), actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3, batch_size=32),
+    ),
+}
+"""``paper`` (the official code's Meta-World settings), ``cpu`` (~15 min on 2 CPU cores:
+30k steps, 10 rounds of 64 queries, smaller nets) and ``tiny`` (seconds; tests)."""
+
+
+def pebble_preset(name: str, **overrides: Any) -> PebbleConfig:
+    """A named preset with field overrides."""
+    if name not in PEBBLE_PRESETS:
+        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
+    return replace(PEBBLE_PRESETS[name], **overrides)
+
+
+class Pebble:
+    """The preference-learning half of PEBBLE, driven by a learner one step at a time."""
+
+    STATE_FILE = "pebble_state.json"
+    REWARD_FILE = "reward_model.safetensors"
+    EPISODES_FILE = "episodes.safetensors"
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        config: PebbleConfig,
+        run_dir: Path,
+        device: torch.device,
+        rng: np.random.Generator,
+        teacher: Teacher | None = None,
+        generator: torch.Generator | None = None,
+        first_query_step: int | None = None,
+    ) -> None:
+        self.config, self.device, self.rng = config, device, rng
+        self.episodes = EpisodeStore(obs_dim, act_dim, config.max_episodes)
+        self.labels = LabelStore(
+            run_dir, obs_dim, act_dim, config.segment, config.max_feedback, config.queries_per_round
+        )
+        self.reward_model = RewardEnsemble(obs_dim, act_dim, config.reward, device, generator)
+        self.teacher: Teacher = teacher or ScriptedTeacher(config.teacher, rng)
+        if isinstance(self.teacher, FileTeacher):  # stored queries' segments are known ones
+            for row in self.labels.records():
+                self.teacher.known.update((str(row["seg0"]), str(row["seg1"])))
+        self.first_query_step = (
+            config.first_query_step if first_query_step is None else first_query_step
+        )
+        # Segment names stay unique across resumes: number new episodes after stored ones.
+        self.episodes.completed = self.labels.next_episode()
+        self.trained_on = 0
+        """Labelled queries the reward model was last trained on (0: untrained)."""
+        self.entropy_stats = RunningMeanStd()
+        self.pending = False
+        """A due round found no episode long enough to cut from; it runs when one exists."""
+        self.last_metrics: dict[str, float] = {}
+        """Metrics of the last query round (``feedback/...``, ``reward/...``)."""
+
+    # --- per step ---------------------------------------------------------------------------
+
+    def observe(self, obs: np.ndarray, act: np.ndarray, teacher_reward: float, done: bool) -> None:
+        """Record one env step for future queries; ``done`` ends the episode."""
+        self.episodes.add(obs, act, teacher_reward, done)
+
+    @property
+    def has_reward(self) -> bool:
+        """Whether the reward model has been trained on any label."""
+        return self.trained_on > 0
+
+    def reward(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        """Learned reward (ensemble mean) of ``(..., obs_dim)``, ``(..., act_dim)`` arrays."""
+        return self.reward_model.predict(obs, act)
+
+    def relabel(self, buffer: ReplayBuffer) -> None:
+        """Rewrite every stored reward of ``buffer`` with the learned reward."""
+        self.reward_model.relabel(buffer)
+
+    def intrinsic_reward(
+        self, obs: torch.Tensor, states: np.ndarray | torch.Tensor
+    ) -> torch.Tensor:
+        """k-NN state-entropy reward of a batch ``obs`` against the buffer's ``states``."""
+        pool = torch.as_tensor(states, dtype=obs.dtype, device=obs.device)
+        return state_entropy_reward(obs, pool, self.entropy_stats, self.config.entropy_k)
+
+    # --- query rounds -----------------------------------------------------------------------
+
+    def query_due(self, step: int) -> bool:
+        """Whether ``step`` is on the schedule and the budget is not spent."""
+        since = step - self.first_query_step
+        every = self.config.feedback_every
+        on_schedule = since >= 0 and since % every == 0
+        return (on_schedule or self.pending) and self.labels.remaining > 0
+
+    def maybe_query(self, step: int) -> bool:
+        """Run a query round if one is due; True when the reward model changed."""
+        return self.query_round(step) if self.query_due(step) else False
+
+    def query_round(self, step: int) -> bool:
+        """Select, label, store, retrain now; True when the reward model changed."""
+        cfg = self.config
+        n = min(cfg.queries_per_round, self.labels.remaining)
+        if n == 0:
+            return False
+        self.pending = not self.episodes.can_cut(cfg.segment)
+        if self.pending:
+            self.last_metrics = {"feedback/postponed": 1.0}
+            return False
+        if isinstance(self.teacher, ScriptedTeacher):
+            self.teacher.margin = segment_margin(
+                self.episodes.returns(), self.episodes.lengths(), cfg.segment
+            )
+        method: Selection = cfg.selection if self.has_reward else "uniform"
+        pairs = select_pairs(
+            self.episodes,
+            n,
+            cfg.segment,
+            self.rng,
+            method,
+            self.reward_model.preference_probs,
+            cfg.oversample,
+        )
+        labels = self.teacher.label(pairs)
+        self.labels.append(pairs, labels, step)
+        answered = int(np.sum(~np.isnan(labels)))
+        self.last_metrics = {
+            "feedback/round": float(self.labels.rounds),
+            "feedback/asked": float(len(self.labels)),
+            "feedback/labelled": float(self.labels.num_labelled),
+            "feedback/answered_this_round": float(answered),
+            "feedback/ties_this_round": float(np.sum(labels == 0.5)),
+        }
+        if answered == 0:
+            return False
+        self.last_metrics.update(self.train_reward())
+        return True
+
+    def train_reward(self) -> dict[str, float]:
+        """Train the reward model on every stored label (one PEBBLE round)."""
+        data = self.labels.labelled()
+        metrics = self.reward_model.train(data, self.rng)
+        self.trained_on = len(data.label)
+        return {f"reward/{k}": v for k, v in metrics.items()}
+
+    # --- checkpoints ------------------------------------------------------------------------
+
+    def save(self, folder: Path) -> None:
+        """Write the reward model and the small state (labels live in the label store)."""
+        folder.mkdir(parents=True, exist_ok=True)
+        self.reward_model.save(folder / self.REWARD_FILE)
+        self.episodes.save(folder / self.EPISODES_FILE)
+        state = {
+            "trained_on": self.trained_on,
+            "entropy_stats": self.entropy_stats.state_dict(),
+            "episodes_completed": self.episodes.completed,
+            "pending": self.pending,
+        }
+        write_json(folder / self.STATE_FILE, state)
+
+    def load(self, folder: Path) -> None:
+        """Read what :meth:`save` wrote."""
+        state = read_json(folder / self.STATE_FILE)
+        self.reward_model.load(folder / self.REWARD_FILE)
+        self.trained_on = int(state["trained_on"])
+        self.entropy_stats.load_state_dict(state["entropy_stats"])
+        self.pending = bool(state.get("pending", False))
+        if (folder / self.EPISODES_FILE).is_file():
+            self.episodes.load(folder / self.EPISODES_FILE)
+        self.episodes.completed = max(self.episodes.completed, int(state["episodes_completed"]))

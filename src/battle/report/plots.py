@@ -1,0 +1,80 @@
+"""Plots from run folders (matplotlib, Agg backend): success curves and learned-vs-true reward."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from battle.errors import BattleError
+from battle.utils.logging import read_metrics
+
+
+def _pyplot() -> Any:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        raise BattleError("plots need matplotlib: pip install 'battle[plots]'") from None
+    return plt
+
+
+def success_curve(
+    run_dir: Path, key: str, out: Path, title: str, baselines: dict[str, float] | None = None
+) -> Path:
+    """Plot ``key`` (a success rate in [0, 1]) of a run's metrics log against env steps."""
+    rows = [r for r in read_metrics(run_dir / "metrics.jsonl") if r.get(key) is not None]
+    if not rows:
+        raise BattleError(f"{run_dir}/metrics.jsonl has no {key!r} rows to plot")
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(
+        [r["step"] for r in rows],
+        [100 * r[key] for r in rows],
+        marker="o",
+        label=key.split("/")[-1],
+    )
+    for name, value in (baselines or {}).items():
+        ax.axhline(100 * value, linestyle="--", linewidth=1, label=name)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-5, 105)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def reward_traces(
+    learned: Sequence[np.ndarray], true: Sequence[np.ndarray], out: Path, title: str
+) -> Path:
+    """Figure 9 style: learned and true reward over time for a few rollouts (min-max scaled)."""
+    plt = _pyplot()
+    n = len(learned)
+    fig, axes = plt.subplots(n, 1, figsize=(6, 1.9 * n), sharex=True, squeeze=False)
+
+    def scale(x: np.ndarray) -> np.ndarray:
+        span = float(np.ptp(x))
+        return (x - x.min()) / span if span > 0 else np.zeros_like(x)
+
+    for ax, lr, tr in zip(axes[:, 0], learned, true, strict=True):
+        corr = (
+            float(np.corrcoef(lr, tr)[0, 1]) if np.std(lr) > 0 and np.std(tr) > 0 else float("nan")
+        )
+        ax.plot(scale(np.asarray(tr)), label="true (teacher)", linewidth=1.2)
+        ax.plot(scale(np.asarray(lr)), label="learned", linewidth=1.2)
+        ax.set_ylabel("scaled r")
+        ax.set_title(f"pearson {corr:.2f}", fontsize=8)
+    axes[0, 0].legend(fontsize=7)
+    axes[-1, 0].set_xlabel("time step")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

@@ -1,0 +1,99 @@
+"""Run folders that survive a kill: atomic checkpoints and config checks on resume.
+
+A run folder holds ``config.json``, ``scenario.json``, ``meta.json``, ``metrics.jsonl`` and
+``checkpoint/``. A checkpoint is written into ``checkpoint.tmp`` and swapped in by renames,
+so a crash at any moment leaves either the old or the new checkpoint readable.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+from battle.errors import BattleError
+from battle.utils.checkpoint import read_json, write_json
+
+STATE_FILE = "state.json"
+
+
+def latest_checkpoint(out_dir: Path) -> Path | None:
+    """The readable checkpoint folder of a run, if any (``.old`` survives a crash mid-swap)."""
+    for name in ("checkpoint", "checkpoint.old"):
+        if (out_dir / name / STATE_FILE).is_file():
+            return out_dir / name
+    return None
+
+
+def save_checkpoint(out_dir: Path, write: Callable[[Path], None]) -> Path:
+    """Call ``write(folder)`` on a fresh folder, then swap it in as ``checkpoint/`` atomically.
+
+    ``write`` must create ``state.json`` in the folder (that file marks a complete checkpoint).
+    """
+    tmp, final, old = (out_dir / n for n in ("checkpoint.tmp", "checkpoint", "checkpoint.old"))
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    write(tmp)
+    if not (tmp / STATE_FILE).is_file():
+        raise RuntimeError("a checkpoint writer must create state.json")
+    if final.exists():
+        shutil.rmtree(old, ignore_errors=True)
+        final.rename(old)
+    tmp.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+    return final
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def prepare_run_folder(
+    out_dir: Path,
+    config: dict[str, Any],
+    scenario: Any,
+    resume: bool,
+    resumable: Iterable[str] = (),
+    markers: Iterable[str] = ("labels.sqlite",),
+) -> bool:
+    """Write (or, for an existing run, check) ``config.json`` and ``scenario.json``.
+
+    Returns whether the folder already held a run. Resuming is refused when ``resume`` is
+    False, or when the config differs in a key not named in ``resumable`` (nested keys are
+    dotted, e.g. ``pebble.total_steps``) or the scenario differs.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    scen = json.loads(
+        json.dumps({"name": scenario.name, "task": scenario.task, "options": scenario.options})
+    )
+    new = json.loads(json.dumps(config))
+    existing = latest_checkpoint(out_dir) is not None or any(
+        (out_dir / m).is_file() for m in markers
+    )
+    if existing:
+        if not resume:
+            raise BattleError(f"{out_dir} already holds a run; resume it or pick another folder")
+        if (out_dir / "config.json").is_file():
+            old, flat_new = _flatten(read_json(out_dir / "config.json")), _flatten(new)
+            changed = sorted(k for k in set(old) | set(flat_new) if old.get(k) != flat_new.get(k))
+            allowed = set(resumable)
+            refused = [k for k in changed if k not in allowed]
+            if refused:
+                raise BattleError(
+                    f"cannot resume {out_dir}: config differs in {refused} "
+                    f"(only {sorted(allowed)} may change)"
+                )
+        if (out_dir / "scenario.json").is_file() and read_json(out_dir / "scenario.json") != scen:
+            raise BattleError(f"cannot resume {out_dir}: it was run on another scenario")
+    write_json(out_dir / "config.json", new)
+    write_json(out_dir / "scenario.json", scen)
+    return existing
