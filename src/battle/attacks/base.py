@@ -97,14 +97,14 @@ def evaluate_attack(
     seed: int,
     show_progress: bool = False,
     with_clean: bool = True,
+    max_steps: int | None = None,
 ) -> AttackReport:
     """Success of the attacked victim (deterministic adversary) and of the clean victim."""
-    attacked = evaluate_policy(
-        scenario, attacked_policy(victim, attack), episodes, seed, show_progress
-    )
-    clean = (
-        evaluate_policy(scenario, victim.act, episodes, seed, show_progress)
-        if with_clean
-        else attacked
-    )
+    policy = attacked_policy(victim, attack)
+    attacked = evaluate_policy(scenario, policy, episodes, seed, show_progress, "attack", max_steps)
+    clean = attacked
+    if with_clean:
+        clean = evaluate_policy(
+            scenario, victim.act, episodes, seed, show_progress, "clean", max_steps
+        )
     return AttackReport(attacked, clean, scenario.headline)
