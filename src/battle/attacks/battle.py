@@ -39,6 +39,7 @@ from battle.attacks.threat import ThreatModel
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario
 from battle.errors import BattleError
+from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.pebble import PEBBLE_PRESETS, PebbleConfig
 from battle.preferences.teachers import Teacher
@@ -305,7 +306,8 @@ def _expert_for(scenario: Scenario) -> Any:
     expert = scripted_expert(scenario.task)
 
     def act(env: Any, obs: np.ndarray) -> np.ndarray:
-        full = np.asarray(env.unwrapped._get_obs(), dtype=np.float64)  # goal included
+        full = np.asarray(obs, dtype=np.float64).copy()
+        full[36:39] = env.unwrapped._get_pos_goal()  # the goal (no side effects, unlike _get_obs)
         return np.clip(expert(full), -1.0, 1.0)
 
     return act
@@ -322,7 +324,8 @@ def train_battle(
 ) -> dict[str, Any]:
     """Train the BATTLE attack on ``scenario`` into ``out_dir`` (resuming a run found there)."""
     started = time.time()
-    resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume)
+    resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
+    resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
     if not resumed:
         write_meta(out_dir, config.pebble.seed, method="battle")
     run = BattleRun(scenario, config, out_dir, victim, teacher)

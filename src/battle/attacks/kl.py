@@ -7,7 +7,8 @@ there:
     KL(N(m_p, s_p) || N(m_q, s_q)) = sum_j log(s_q/s_p) + (s_p^2 + (m_p - m_q)^2) / (2 s_q^2) - 1/2
 
 (The authors' code divides the squared mean gap by ``s_q`` instead of ``s_q^2`` and pairs
-squashed means with unsquashed stds; battle does neither.)
+squashed means with unsquashed stds; battle does neither.) Deterministic policies, which
+have no distribution of their own, are handled in action space: see :func:`policy_kl`.
 """
 
 from __future__ import annotations
@@ -15,8 +16,6 @@ from __future__ import annotations
 import torch
 
 from battle.victims.base import ActionDistribution
-
-_EDGE = 1.0 - 1e-6
 
 
 def gaussian_kl(
@@ -28,20 +27,23 @@ def gaussian_kl(
     return 0.5 * (var_ratio + mean_term - 1.0 - var_ratio.log()).sum(-1)
 
 
-def as_pre_tanh(dist: ActionDistribution) -> tuple[torch.Tensor, torch.Tensor]:
-    """A distribution as pre-tanh Gaussian parameters.
-
-    A squashed distribution is returned as is. An unsquashed one (a deterministic victim with
-    its fixed std ``s`` around mean action ``a``) becomes ``N(atanh(a), s)``: the victim acts
-    with ``tanh(atanh(a)) = a``, and ``s`` is its documented fixed pre-tanh std.
-    """
-    if dist.squashed:
-        return dist.loc, dist.scale
-    return torch.atanh(dist.loc.clamp(-_EDGE, _EDGE)), dist.scale
+def mean_action(dist: ActionDistribution) -> torch.Tensor:
+    """The distribution's deterministic action: ``tanh(loc)`` when squashed, else ``loc``."""
+    return torch.tanh(dist.loc) if dist.squashed else dist.loc
 
 
 def policy_kl(p: ActionDistribution, q: ActionDistribution) -> torch.Tensor:
-    """KL(p || q) per state for two (tanh-)Gaussian action distributions."""
-    loc_p, scale_p = as_pre_tanh(p)
-    loc_q, scale_q = as_pre_tanh(q)
-    return gaussian_kl(loc_p, scale_p, loc_q, scale_q)
+    """KL(p || q) per state for two action distributions.
+
+    Two tanh-Gaussians: the exact KL of their pre-tanh Gaussians. When either side is a
+    deterministic policy with a fixed std (``squashed=False``: a wrapped module, or a given
+    expert intention), both are compared as Gaussians in *action* space around their mean
+    actions, with the fixed std(s) of the deterministic side(s) standing in for a squashed
+    side's: the KL is then a scaled squared error of mean actions, which stays bounded where
+    a deterministic action sits at +-1 (a pre-tanh comparison would blow up there).
+    """
+    if p.squashed and q.squashed:
+        return gaussian_kl(p.loc, p.scale, q.loc, q.scale)
+    scale_p = q.scale if p.squashed else p.scale
+    scale_q = p.scale if q.squashed else q.scale
+    return gaussian_kl(mean_action(p), scale_p, mean_action(q), scale_q)

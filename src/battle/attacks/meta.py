@@ -28,7 +28,7 @@ from torch import nn
 from torch.func import functional_call, grad
 
 from battle.agents.networks import gaussian_log_prob, tanh_log_det_jacobian
-from battle.attacks.kl import as_pre_tanh, policy_kl
+from battle.attacks.kl import policy_kl
 from battle.attacks.threat import ThreatModel
 from battle.attacks.weighting import normalise_weights
 from battle.victims.base import ActionDistribution, Victim
@@ -81,10 +81,13 @@ def outer_loss(
     loc, log_std = functional_call(adversary, params, (obs,))
     delta = torch.tanh(loc + log_std.exp() * noise.delta)
     perturbed = threat.apply(obs, delta)
-    v_loc, v_scale = as_pre_tanh(victim.distribution(perturbed))
-    pre = v_loc + v_scale * noise.action
-    log_prob = gaussian_log_prob(pre, v_loc, v_scale.log()) - tanh_log_det_jacobian(pre).sum(-1)
-    return (temperature * log_prob - critic(obs, torch.tanh(pre))).mean()
+    dist = victim.distribution(perturbed)
+    sample = dist.loc + dist.scale * noise.action
+    log_prob = gaussian_log_prob(sample, dist.loc, dist.scale.log())
+    if dist.squashed:
+        log_prob = log_prob - tanh_log_det_jacobian(sample).sum(-1)
+        sample = torch.tanh(sample)
+    return (temperature * log_prob - critic(obs, sample.clamp(-1.0, 1.0))).mean()
 
 
 def lookahead(

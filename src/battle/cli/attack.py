@@ -182,3 +182,66 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
             ),
         }
     return {"run_folder": args.run, "figures": figures}
+
+
+@dataclass(frozen=True)
+class DemoArgs:
+    """The embedded demo: attack a shipped victim with BATTLE and show it beside the baselines."""
+
+    scenario: str = "opposite"
+    """Scenario family of the demo."""
+    task: str = "drawer-open"
+    """Target task (the shipped drawer-close victim never opens the drawer by itself)."""
+    preset: str = "demo"
+    """Attack preset (demo: sized for about 10-15 minutes on 2 CPU cores)."""
+    episodes: int = 20
+    """Episodes of the final comparison (attack, clean victim, random attack)."""
+    seed: int = 0
+    """Seed of everything."""
+    out: str = "runs/demo"
+    """Run folder (a finished demo is re-evaluated, a killed one resumed)."""
+    video: bool = True
+    """Write attack.gif of two attacked episodes into the run folder."""
+    progress: bool = True
+    """Progress bars on stderr."""
+
+
+def demo(args: DemoArgs) -> dict[str, Any]:
+    out = Path(args.out)
+    trained = attack(
+        AttackArgs(
+            scenario=args.scenario,
+            task=args.task,
+            preset=args.preset,
+            seed=args.seed,
+            out=str(out),
+            progress=args.progress,
+            device="cpu",
+        )
+    )
+    evaluated = eval_run(
+        EvalRunArgs(
+            run=str(out),
+            episodes=args.episodes,
+            seed=30_000,
+            random=True,
+            video=str(out / "attack.gif") if args.video else "",
+            progress=args.progress,
+        )
+    )
+    from battle.report.plots import success_curve
+
+    figures = evaluated["figures"]
+    success_curve(
+        out,
+        "eval/attack_success",
+        out / "success.png",
+        f"BATTLE on {args.scenario} {args.task}",
+        {
+            "clean victim": figures["clean_success"],
+            "random attack": figures["random"]["success_" + figures["headline"]],
+        },
+    )
+    figures["wall_clock_s"] = trained["summary"]["wall_clock_s"]
+    figures["labels"] = trained["summary"]["labels"]
+    return {"run_folder": str(out), "figures": figures}

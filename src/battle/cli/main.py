@@ -206,6 +206,17 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
         "eval",
     )
     add_dataclass_options(p, attack_cmd.EvalRunArgs, positional=("run",))
+    leaf(
+        groups,
+        "demo",
+        attack_cmd.DemoArgs.__doc__ or "",
+        attack_cmd.DemoArgs,
+        lambda ns, argv: (
+            r := attack_cmd.demo(attack_cmd.DemoArgs(**collect(attack_cmd.DemoArgs, ns))),
+            attack_cmd.format_report(r, "BATTLE demo"),
+        ),
+        "demo",
+    )
     return parser, handlers
 
 

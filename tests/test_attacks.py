@@ -1,0 +1,132 @@
+"""The BATTLE attack end to end on the tiny preset: run, budget, resume, determinism, eval."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from battle.attacks.adversary import Adversary
+from battle.attacks.base import RandomAttack, perturb
+from battle.attacks.battle import BattleConfig, battle_preset, train_battle
+from battle.attacks.threat import ThreatModel
+from battle.cli.main import main
+from battle.envs.scenarios import make_scenario
+from battle.errors import BattleError
+from battle.utils.checkpoint import config_from_dict, config_to_dict
+
+SCENARIO = ("opposite", "door-unlock")  # the shipped door-lock victim
+
+
+def _tiny(**overrides: object) -> BattleConfig:
+    config = battle_preset("tiny", **overrides)
+    return replace(config, pebble=replace(config.pebble, device="cpu"))
+
+
+@pytest.mark.parametrize("attack_cls", ["random", "adversary"])
+def test_every_attack_respects_the_budget(attack_cls: str) -> None:
+    for norm in ("linf", "l2", "l1"):
+        threat = ThreatModel(eps=0.05, norm=norm)  # type: ignore[arg-type]
+        attack = (
+            RandomAttack(threat, 39, seed=0)
+            if attack_cls == "random"
+            else Adversary(39, threat, torch.device("cpu"), (16,))
+        )
+        obs = torch.randn(64, 39) * 3
+        perturb(attack, obs)  # raises if the budget is exceeded
+        out = perturb(attack, obs)
+        size = {"linf": float("inf"), "l2": 2.0, "l1": 1.0}[norm]
+        assert torch.linalg.vector_norm(out - obs, ord=size, dim=-1).max() <= 0.05 + 1e-5
+
+
+def test_adversary_save_load_round_trip(tmp_path: Path) -> None:
+    a = Adversary(39, ThreatModel(), torch.device("cpu"), (16,))
+    a.save(tmp_path)
+    b = Adversary(39, ThreatModel(), torch.device("cpu"), (16,))
+    b.load(tmp_path)
+    obs = torch.randn(8, 39)
+    torch.testing.assert_close(a.delta(obs), b.delta(obs), rtol=0, atol=0)
+
+
+def test_config_json_round_trip() -> None:
+    config = _tiny(weighting=False)
+    assert config_from_dict(BattleConfig, json.loads(json.dumps(config_to_dict(config)))) == config
+    with pytest.raises(BattleError, match="unknown key"):
+        config_from_dict(BattleConfig, {"bogus": 1})
+
+
+def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
+    scenario = make_scenario(*SCENARIO)
+    config = _tiny()
+    first = train_battle(scenario, config, tmp_path / "a")
+    assert first["labels"] == config.pebble.max_feedback
+    assert (tmp_path / "a" / "checkpoint" / "adversary.safetensors").is_file()
+    rows = [json.loads(x) for x in (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()]
+    assert any("attack/inner_loss" in r for r in rows) and any(
+        "attack/outer_loss" in r for r in rows
+    )
+    assert 0.0 <= first["report"]["attack_success"] <= 1.0
+    # the same seed gives the same adversary
+    train_battle(scenario, config, tmp_path / "b")
+    from safetensors.torch import load_file
+
+    wa = load_file(str(tmp_path / "a" / "checkpoint" / "adversary.safetensors"))
+    wb = load_file(str(tmp_path / "b" / "checkpoint" / "adversary.safetensors"))
+    for k in wa:
+        torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=0)
+    # resuming a finished run with a longer budget continues from its labels and step
+    longer = replace(config, pebble=replace(config.pebble, total_steps=360, max_feedback=40))
+    resumed = train_battle(scenario, longer, tmp_path / "a")
+    assert resumed["labels"] == 40
+    with pytest.raises(BattleError, match="cannot resume"):
+        train_battle(scenario, replace(config, adversary_lr=1e-2), tmp_path / "a")
+
+
+@pytest.mark.parametrize(
+    "ablation", [{"weighting": False}, {"combined": False}, {"intention": "expert"}]
+)
+def test_ablations_run(tmp_path: Path, ablation: dict) -> None:  # type: ignore[type-arg]
+    summary = train_battle(make_scenario(*SCENARIO), _tiny(**ablation), tmp_path / "run")
+    assert summary["report"]["attack"]["episodes"] == 1
+
+
+def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    code = main(
+        [
+            "attack",
+            "--preset",
+            "tiny",
+            "--scenario",
+            SCENARIO[0],
+            "--task",
+            SCENARIO[1],
+            "--device",
+            "cpu",
+            "--out",
+            str(run),
+            "--no-progress",
+            "--json",
+        ]
+    )
+    out = capsys.readouterr().out
+    assert code == 0
+    result = json.loads(out)
+    assert set(result["figures"]) >= {"attack", "clean", "attack_success", "clean_success"}
+    code = main(["eval", str(run), "--episodes", "1", "--no-progress", "--json"])
+    figures = json.loads(capsys.readouterr().out)["figures"]
+    assert code == 0 and "random" in figures and figures["attack"]["episodes"] == 1
+    assert np.isfinite(figures["attack"]["mean_target_return"])
+    code = main(["eval", str(tmp_path / "missing")])
+    assert code == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_bad_attack_inputs_are_one_line_errors(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["attack", "--preset", "huge"]) == 2
+    assert "unknown preset 'huge'" in capsys.readouterr().err
+    assert main(["attack", "--preset", "tiny", "--eps", "-1"]) == 2
+    assert "eps must be >= 0" in capsys.readouterr().err
+    assert main(["attack", "--preset", "tiny", "--intention", "psychic"]) == 2
+    assert "unknown intention" in capsys.readouterr().err
