@@ -149,3 +149,22 @@ def test_user_scenario_registration() -> None:
     obs, _ = env.reset(seed=0)
     obs, _, _, _, info = env.step(np.zeros(1))
     assert info["target_reward"] == pytest.approx(float(obs[0]))
+
+
+def test_non_finite_observation_is_a_clear_error() -> None:
+    from battle.envs.metaworld import FiniteCheck
+
+    class NaNEnv(gym.Env):  # type: ignore[type-arg]
+        observation_space = gym.spaces.Box(-1, 1, (2,))
+        action_space = gym.spaces.Box(-1, 1, (1,))
+
+        def reset(self, *, seed=None, options=None):  # type: ignore[no-untyped-def]
+            return np.zeros(2), {}
+
+        def step(self, action):  # type: ignore[no-untyped-def]
+            return np.array([np.nan, 0.0]), 0.0, False, False, {}
+
+    env = FiniteCheck(NaNEnv())
+    env.reset()
+    with pytest.raises(BattleError, match="non-finite observation"):
+        env.step(np.zeros(1))

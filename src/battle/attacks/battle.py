@@ -169,7 +169,8 @@ class BattleRun:
     def attack_updates(self, step: int) -> dict[str, float]:
         """Inner phase (eq. 6) and, on schedule, the outer step (eqs. 7-9)."""
         cfg, buffer = self.config, self.learner.buffer
-        if step <= cfg.pebble.first_query_step or len(buffer) < cfg.adversary_batch:
+        begin = cfg.pebble.random_steps if self.expert is not None else cfg.pebble.first_query_step
+        if step <= begin or len(buffer) < cfg.adversary_batch:
             return {}
         metrics: dict[str, float] = {}
         weight_net = self.weight_net if cfg.weighting and self.expert is None else None
@@ -356,13 +357,18 @@ def train_battle(
 
 
 def battle_preset(name: str, **overrides: Any) -> BattleConfig:
-    """A named BATTLE preset (``paper``, ``cpu``, ``tiny``) with overrides."""
-    if name not in PEBBLE_PRESETS:
-        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
-    base = BattleConfig(pebble=PEBBLE_PRESETS[name])
+    """A named BATTLE preset with overrides.
+
+    ``paper``: the paper's Table 3 and the official code's schedule (1M steps). ``cpu``: the
+    PEBBLE cpu preset (30k steps, 640 labels) with a 256x2 adversary learning at one Adam step
+    (lr 1e-3) per env step, since 30k steps at the paper's 10 steps per 100 are too few
+    updates. ``demo``: ``cpu`` cut to 25k steps (``battle demo``). ``tiny``: seconds (tests).
+    """
+    if name not in (*PEBBLE_PRESETS, "demo"):
+        raise BattleError(f"unknown preset {name!r}; valid: {', '.join((*PEBBLE_PRESETS, 'demo'))}")
     if name == "tiny":
-        base = replace(
-            base,
+        base = BattleConfig(
+            pebble=PEBBLE_PRESETS["tiny"],
             adversary_hidden=(32, 32),
             adversary_batch=32,
             inner_every=10,
@@ -371,8 +377,19 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
             weight_hidden=(16,),
             attack_eval_episodes=1,
         )
-    elif name == "cpu":
-        base = replace(
-            base, adversary_hidden=(256, 256), adversary_batch=512, attack_eval_episodes=5
+    elif name in ("cpu", "demo"):
+        pebble = PEBBLE_PRESETS["cpu"]
+        if name == "demo":
+            pebble = replace(pebble, total_steps=25_000, buffer_size=25_000)
+        base = BattleConfig(
+            pebble=pebble,
+            adversary_hidden=(256, 256),
+            adversary_batch=512,
+            adversary_lr=1e-3,
+            inner_every=10,
+            inner_updates=10,
+            attack_eval_episodes=5,
         )
+    else:
+        base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])
     return replace(base, **overrides)
