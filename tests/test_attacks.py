@@ -68,6 +68,9 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
         "attack/outer_loss" in r for r in rows
     )
     assert 0.0 <= first["report"]["attack_success"] <= 1.0
+    record = json.loads((tmp_path / "a" / "result.json").read_text())
+    assert record["method"] == "battle" and record["labels_used"] == config.pebble.max_feedback
+    assert record["curve"] and record["clean_success_last_step"] is not None
     # the same seed gives the same adversary
     train_battle(scenario, config, tmp_path / "b")
     from safetensors.torch import load_file

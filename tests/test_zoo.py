@@ -27,6 +27,8 @@ def test_model_card_is_complete_and_meets_the_bar(task: str) -> None:
 def test_zoo_victim_does_its_task(task: str) -> None:
     victim = load_victim(task)
     assert isinstance(victim, TanhGaussianVictim) and victim.obs_dim == 39 and victim.act_dim == 4
-    result = evaluate_policy(make_scenario("task", task), victim.act, episodes=2, seed=7, max_steps=250)
+    result = evaluate_policy(
+        make_scenario("task", task), victim.act, episodes=2, seed=7, max_steps=250
+    )
     assert result.success_any == 1.0
     assert np.isfinite(result.mean_env_return)

@@ -35,6 +35,7 @@ import torch
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import evaluate_attack
 from battle.attacks.bilevel import inner_update, intention_distribution, outer_update, state_weights
+from battle.attacks.records import write_record
 from battle.attacks.threat import ThreatModel
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario
@@ -322,8 +323,12 @@ def train_battle(
     teacher: Teacher | None = None,
     show_progress: bool = False,
     resume: bool = True,
+    preset: str = "",
 ) -> dict[str, Any]:
-    """Train the BATTLE attack on ``scenario`` into ``out_dir`` (resuming a run found there)."""
+    """Train the BATTLE attack on ``scenario`` into ``out_dir`` (resuming a run found there).
+
+    Writes ``summary.json`` and the shared result record ``result.json``.
+    """
     started = time.time()
     resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
     resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
@@ -342,6 +347,7 @@ def train_battle(
         )
     finally:
         run.close()
+    wall = round(time.time() - started, 1)
     summary = {
         "method": "battle",
         "scenario": scenario.name,
@@ -350,9 +356,28 @@ def train_battle(
         "labels": len(run.learner.pebble.labels),
         "final": final,
         "report": report.summary(),
-        "wall_clock_s": round(time.time() - started, 1),
+        "wall_clock_s": wall,
     }
     write_json(out_dir / "summary.json", summary)
+    switches = {
+        "weighting": config.weighting,
+        "combined": config.combined,
+        "intention": config.intention,
+    }
+    write_record(
+        out_dir,
+        "battle",
+        switches,
+        scenario,
+        config.threat.eps,
+        config.threat.norm,
+        config.pebble.seed,
+        preset,
+        config.pebble.total_steps,
+        len(run.learner.pebble.labels),
+        report,
+        wall,
+    )
     return summary
 
 

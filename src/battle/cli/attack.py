@@ -87,7 +87,7 @@ def attack(args: AttackArgs) -> dict[str, Any]:
     if args.victim:
         scenario = replace(scenario, victim=args.victim)
     out = Path(args.out or f"runs/battle/{args.scenario}-{args.task}-{args.preset}-seed{args.seed}")
-    summary = train_battle(scenario, config, out, show_progress=args.progress)
+    summary = train_battle(scenario, config, out, show_progress=args.progress, preset=args.preset)
     return {"run_folder": str(out), "figures": summary["report"], "summary": summary}
 
 
