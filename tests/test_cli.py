@@ -101,3 +101,33 @@ def test_console_script_entry_point() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["opposite"]["window-open"] == "window-close"
+
+
+def test_pbrl_tiny_writes_plots_and_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out_dir = tmp_path / "pbrl"
+    code, out, err = run_cli(
+        capsys,
+        "pbrl",
+        "--preset",
+        "tiny",
+        "--scenario",
+        "opposite",
+        "--task",
+        "door-unlock",
+        "--device",
+        "cpu",
+        "--out",
+        str(out_dir),
+        "--no-progress",
+        "--json",
+    )
+    assert code == 0, err
+    result = json.loads(out)
+    assert 0.0 <= result["figures"]["eval/success"] <= 1.0
+    assert result["summary"]["queries"] == 32
+    assert (out_dir / "success.png").stat().st_size > 1000
+    assert (out_dir / "reward_vs_true.png").stat().st_size > 1000
+    code, _, err = run_cli(capsys, "pbrl", "--preset", "tiny", "--teacher", "grumpy")
+    assert code == 2 and "unknown teacher" in err
