@@ -18,8 +18,8 @@ def record_episodes(
     path: Path,
     episodes: int,
     seed: int,
-    max_steps: int = 200,
-    every: int = 2,
+    max_steps: int = 150,
+    every: int = 3,
     fps: int = 20,
     flip: bool = True,
 ) -> dict[str, float]:

@@ -38,8 +38,10 @@ def success_curve(
         marker="o",
         label=key.split("/")[-1],
     )
-    for name, value in (baselines or {}).items():
-        ax.axhline(100 * value, linestyle="--", linewidth=1, label=name)
+    styles = [("C1", "--"), ("C2", ":"), ("C3", "-.")]
+    for (name, value), (color, style) in zip((baselines or {}).items(), styles, strict=False):
+        ax.axhline(100 * value, color=color, linestyle=style, linewidth=1.2, label=name)
+    ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k")
     ax.set_xlabel("environment steps")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-5, 105)
