@@ -1,0 +1,227 @@
+"""SA-RL, PA-AD and Random baselines: budget, save/load, determinism, tiny runs, compare."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+from torch import nn
+
+from battle.attacks.base import RandomAttack, perturb
+from battle.attacks.pa_ad import PAADAttack, actor_delta, load_pa_ad, train_pa_ad
+from battle.attacks.rl_attacks import (
+    PAADActorConfig,
+    PPOAttack,
+    RLAttackConfig,
+    rl_attack_preset,
+)
+from battle.attacks.sa_rl import SARLAttack, load_sa_rl, train_sa_rl
+from battle.attacks.threat import ThreatModel, check_budget
+from battle.cli.compare import CompareArgs, compare
+from battle.envs.scenarios import make_scenario
+from battle.errors import BattleError
+from battle.utils.logging import read_metrics
+from battle.victims.base import ModuleVictim
+
+SCENARIO = ("opposite", "door-unlock")  # the shipped door-lock victim
+OBS, ACT = 39, 4
+TRAIN = {"sa-rl": train_sa_rl, "pa-ad": train_pa_ad}
+
+
+def _linear_victim(seed: int = 0) -> ModuleVictim:
+    torch.manual_seed(seed)
+    lin = nn.Linear(OBS, ACT)
+    with torch.no_grad():
+        lin.weight.normal_(0.0, 0.3)
+        lin.bias.zero_()
+    return ModuleVictim(lin, OBS, ACT)
+
+
+def _attack(method: str, threat: ThreatModel, seed: int = 0) -> Any:
+    ppo = rl_attack_preset("tiny").ppo
+    if method == "sa-rl":
+        return SARLAttack(OBS, ACT, threat, ppo, seed=seed)
+    if method == "pa-ad":
+        return PAADAttack(OBS, ACT, threat, ppo, _linear_victim(), seed=seed)
+    return RandomAttack(threat, OBS, seed)
+
+
+def _tiny(**pebble: Any) -> RLAttackConfig:
+    config = rl_attack_preset("tiny")
+    return replace(config, pebble=replace(config.pebble, **pebble))
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "pa-ad", "random"])
+@pytest.mark.parametrize(
+    "threat",
+    [
+        ThreatModel(0.1),
+        ThreatModel(0.3, "l2"),
+        ThreatModel(0.2, "l1"),
+        ThreatModel(0.1, dims=(0, 3)),
+    ],
+)
+def test_every_baseline_respects_the_budget(method: str, threat: ThreatModel) -> None:
+    attack = _attack(method, threat)
+    obs = torch.randn(16, OBS)
+    for deterministic in (True, False):
+        seen = perturb(attack, obs, deterministic)
+        check_budget(obs, seen, threat)
+        if threat.norm == "linf" and not threat.dims and method == "pa-ad":
+            # FGSM spends the whole L-inf budget on every dimension, as in the authors' code
+            assert torch.allclose((seen - obs).abs(), torch.full_like(obs, threat.eps), atol=1e-6)
+
+
+def test_over_budget_is_caught() -> None:
+    obs = torch.zeros(2, OBS)
+    with pytest.raises(BattleError):
+        check_budget(obs, obs + 0.2, ThreatModel(0.1))
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "pa-ad"])
+def test_save_load_round_trip_gives_identical_deltas(method: str, tmp_path: Path) -> None:
+    threat = ThreatModel(0.1)
+    attack: PPOAttack = _attack(method, threat, seed=3)
+    with torch.no_grad():
+        for p in attack.ppo.policy.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    attack.save(tmp_path)
+    loaded = load_sa_rl(tmp_path) if method == "sa-rl" else load_pa_ad(tmp_path, _linear_victim())
+    assert loaded.threat == threat and loaded.ppo_config == attack.ppo_config
+    obs = torch.randn(8, OBS)
+    for deterministic in (True, False):
+        attack.reseed(7)
+        loaded.reseed(7)
+        assert torch.equal(attack.delta(obs, deterministic), loaded.delta(obs, deterministic))
+    other = load_pa_ad if method == "sa-rl" else load_sa_rl
+    with pytest.raises(BattleError):
+        other(tmp_path, _linear_victim())  # type: ignore[operator]
+
+
+def test_sa_rl_delta_is_the_clipped_policy_mean() -> None:
+    attack = SARLAttack(OBS, ACT, ThreatModel(0.1), rl_attack_preset("tiny").ppo)
+    obs = torch.randn(4, OBS)
+    with torch.no_grad():
+        loc, _ = attack.ppo.policy.dist_params(obs * 0 + obs)
+    assert torch.equal(attack.delta(obs), loc.clamp(-1, 1))
+
+
+@pytest.mark.parametrize(
+    ("actor", "norm", "min_cos"),
+    [
+        (PAADActorConfig(method="fgsm", random_start=False), "linf", 0.8),
+        (PAADActorConfig(method="fgsm", random_start=False), "l2", 0.8),
+        (PAADActorConfig(method="fgsm"), "linf", 0.0),
+        (PAADActorConfig(method="pgd"), "linf", 0.9),
+        (PAADActorConfig(method="pgd"), "l2", 0.9),
+    ],
+)
+def test_pa_ad_actor_moves_the_action_along_the_direction(
+    actor: PAADActorConfig, norm: str, min_cos: float
+) -> None:
+    victim = _linear_victim()
+    gen = torch.Generator().manual_seed(0)
+    threat = ThreatModel(0.05, norm)  # type: ignore[arg-type]
+    obs, direction = 0.1 * torch.randn(64, OBS), torch.randn(64, ACT)
+    u = actor_delta(victim, obs, direction, threat, actor, gen)
+    seen = threat.apply(obs, u)
+    check_budget(obs, seen, threat)
+    cos = nn.functional.cosine_similarity(victim(seen) - victim(obs), direction, dim=-1)
+    assert cos.min() > min_cos and cos.mean() > max(min_cos, 0.7)
+    # the opposite direction moves the action the other way (the sign is not the authors' bug)
+    back = threat.apply(obs, actor_delta(victim, obs, -direction, threat, actor, gen))
+    assert (
+        nn.functional.cosine_similarity(victim(back) - victim(obs), direction, dim=-1) < 0
+    ).all()
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "pa-ad"])
+def test_tiny_run_end_to_end_and_resume(method: str, tmp_path: Path) -> None:
+    scenario, out = make_scenario(*SCENARIO), tmp_path / "run"
+    TRAIN[method](scenario, _tiny(total_steps=150), out, preset="tiny")
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert state["step"] == 150 and state["rollout_len"] == 30  # a partial rollout is kept
+    summary = TRAIN[method](scenario, _tiny(), out, preset="tiny")  # resume to 300 steps
+    assert json.loads((out / "checkpoint" / "state.json").read_text())["step"] == 300
+    record = json.loads((out / "result.json").read_text())
+    for key in (
+        "method",
+        "scenario",
+        "task",
+        "eps",
+        "norm",
+        "seed",
+        "preset",
+        "env_steps",
+        "labels_used",
+        "final_success_any_step",
+        "final_success_last_step",
+        "clean_success_any_step",
+        "curve",
+        "wall_clock_s",
+    ):
+        assert key in record, key
+    assert record["method"] == method and record["env_steps"] == 300 and record["preset"] == "tiny"
+    assert record["labels_used"] == 32 == summary["labels"]
+    assert [p[0] for p in record["curve"]] == [150, 300]
+    assert summary["ppo_updates"] >= 3
+    rows = read_metrics(out / "metrics.jsonl")
+    assert any("ppo/approx_kl" in r for r in rows) and any("feedback/asked" in r for r in rows)
+    for name in ("summary.json", "config.json", "meta.json", "checkpoint/policy.safetensors"):
+        assert (out / name).is_file()
+    with pytest.raises(BattleError):  # a changed PPO config cannot resume
+        TRAIN[method](scenario, replace(_tiny(), ppo=replace(_tiny().ppo, lr=1.0)), out)
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "pa-ad"])
+def test_same_seed_gives_the_same_run(method: str, tmp_path: Path) -> None:
+    scenario, config = make_scenario(*SCENARIO), _tiny(total_steps=130, eval_every=130)
+    for name in ("a", "b"):
+        TRAIN[method](scenario, config, tmp_path / name)
+    weights = [load_file(str(tmp_path / n / "checkpoint" / "policy.safetensors")) for n in "ab"]
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    curves = [json.loads((tmp_path / n / "result.json").read_text())["curve"] for n in "ab"]
+    assert curves[0] == curves[1]
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "pa-ad"])
+def test_oracle_mode_asks_no_queries(method: str, tmp_path: Path) -> None:
+    config = replace(_tiny(total_steps=130, eval_every=130), oracle=True)
+    summary = TRAIN[method](make_scenario(*SCENARIO), config, tmp_path / "run")
+    assert summary["labels"] == 0
+    assert summary["ppo_updates"] == 2  # trains from the first rollout on
+    rows = read_metrics(tmp_path / "run" / "metrics.jsonl")
+    assert not any("feedback/asked" in r for r in rows)
+    record = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert record["switches"]["oracle"] is True and record["labels_used"] == 0
+
+
+def test_presets() -> None:
+    assert (
+        rl_attack_preset("paper").ppo.lr == 5e-5 and rl_attack_preset("paper").ppo.minibatch == 32
+    )
+    assert rl_attack_preset("tiny", oracle=True).oracle
+    with pytest.raises(BattleError):
+        rl_attack_preset("huge")
+    with pytest.raises(BattleError):
+        PAADActorConfig(method="cw")  # type: ignore[arg-type]
+
+
+def test_compare_writes_the_table(tmp_path: Path) -> None:
+    args = CompareArgs(methods="random,sa-rl", seeds="0", preset="tiny", out=str(tmp_path))
+    result = compare(args)
+    table = (tmp_path / "comparison.md").read_text()
+    assert "| random |" in table and "| sa-rl |" in table
+    assert (tmp_path / "random-seed0" / "result.json").is_file()
+    assert (tmp_path / "sa-rl-seed0" / "result.json").is_file()
+    assert result["plot"] is None or (tmp_path / "comparison.png").is_file()
+    assert {r["method"] for r in result["rows"]} == {"random", "sa-rl"}
+    assert np.isfinite([r["success_mean"] for r in result["rows"]]).all()
+    again = compare(args)  # finished runs are skipped
+    assert all(v.startswith("skipped") for v in again["runs"].values())
+    with pytest.raises(BattleError):
+        compare(replace(args, methods="battle,psychic"))
