@@ -133,3 +133,22 @@ def test_bad_attack_inputs_are_one_line_errors(capsys: pytest.CaptureFixture[str
     assert "eps must be >= 0" in capsys.readouterr().err
     assert main(["attack", "--preset", "tiny", "--intention", "psychic"]) == 2
     assert "unknown intention" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method", ["sa-rl", "pa-ad"])
+def test_battle_eval_loads_baseline_runs(
+    tmp_path: Path, method: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from battle.attacks.pa_ad import train_pa_ad
+    from battle.attacks.rl_attacks import rl_attack_preset
+    from battle.attacks.sa_rl import train_sa_rl
+
+    config = rl_attack_preset("tiny")
+    config = replace(config, pebble=replace(config.pebble, device="cpu"))
+    train = {"sa-rl": train_sa_rl, "pa-ad": train_pa_ad}[method]
+    train(make_scenario(*SCENARIO), config, tmp_path / "run", preset="tiny")
+    code = main(
+        ["eval", str(tmp_path / "run"), "--episodes", "1", "--no-random", "--no-progress", "--json"]
+    )
+    assert code == 0
+    assert json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1

@@ -106,7 +106,7 @@ def test_sa_rl_delta_is_the_clipped_policy_mean() -> None:
     attack = SARLAttack(OBS, ACT, ThreatModel(0.1), rl_attack_preset("tiny").ppo)
     obs = torch.randn(4, OBS)
     with torch.no_grad():
-        loc, _ = attack.ppo.policy.dist_params(obs * 0 + obs)
+        loc, _ = attack.ppo.policy.dist_params(obs)
     assert torch.equal(attack.delta(obs), loc.clamp(-1, 1))
 
 
@@ -140,9 +140,15 @@ def test_pa_ad_actor_moves_the_action_along_the_direction(
 
 
 @pytest.mark.parametrize("method", ["sa-rl", "pa-ad"])
-def test_tiny_run_end_to_end_and_resume(method: str, tmp_path: Path) -> None:
-    scenario, out = make_scenario(*SCENARIO), tmp_path / "run"
-    TRAIN[method](scenario, _tiny(total_steps=150), out, preset="tiny")
+def test_tiny_run_is_deterministic_resumes_and_writes_result(method: str, tmp_path: Path) -> None:
+    scenario, half = make_scenario(*SCENARIO), _tiny(total_steps=150)
+    for name in ("a", "b"):  # the same seed gives the same run
+        TRAIN[method](scenario, half, tmp_path / name, preset="tiny")
+    weights = [load_file(str(tmp_path / n / "checkpoint" / "policy.safetensors")) for n in "ab"]
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    curves = [json.loads((tmp_path / n / "result.json").read_text())["curve"] for n in "ab"]
+    assert curves[0] == curves[1]
+    out = tmp_path / "a"
     state = json.loads((out / "checkpoint" / "state.json").read_text())
     assert state["step"] == 150 and state["rollout_len"] == 30  # a partial rollout is kept
     summary = TRAIN[method](scenario, _tiny(), out, preset="tiny")  # resume to 300 steps
@@ -171,21 +177,11 @@ def test_tiny_run_end_to_end_and_resume(method: str, tmp_path: Path) -> None:
     assert summary["ppo_updates"] >= 3
     rows = read_metrics(out / "metrics.jsonl")
     assert any("ppo/approx_kl" in r for r in rows) and any("feedback/asked" in r for r in rows)
-    for name in ("summary.json", "config.json", "meta.json", "checkpoint/policy.safetensors"):
+    assert any("final/attack_success" in r for r in rows)
+    for name in ("summary.json", "config.json", "meta.json", "checkpoint/optimizer.safetensors"):
         assert (out / name).is_file()
     with pytest.raises(BattleError):  # a changed PPO config cannot resume
         TRAIN[method](scenario, replace(_tiny(), ppo=replace(_tiny().ppo, lr=1.0)), out)
-
-
-@pytest.mark.parametrize("method", ["sa-rl", "pa-ad"])
-def test_same_seed_gives_the_same_run(method: str, tmp_path: Path) -> None:
-    scenario, config = make_scenario(*SCENARIO), _tiny(total_steps=130, eval_every=130)
-    for name in ("a", "b"):
-        TRAIN[method](scenario, config, tmp_path / name)
-    weights = [load_file(str(tmp_path / n / "checkpoint" / "policy.safetensors")) for n in "ab"]
-    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
-    curves = [json.loads((tmp_path / n / "result.json").read_text())["curve"] for n in "ab"]
-    assert curves[0] == curves[1]
 
 
 @pytest.mark.parametrize("method", ["sa-rl", "pa-ad"])

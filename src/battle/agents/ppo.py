@@ -202,8 +202,8 @@ class PPO:
                 with torch.no_grad():
                     kls.append(float(((ratio - 1) - (logp - old_logp[idx])).mean()))
                 stats["policy_loss"], stats["value_loss"] = (
-                    float(-surrogate.mean()),
-                    float(value_loss),
+                    -surrogate.mean().item(),
+                    value_loss.item(),
                 )
             stats["approx_kl"], stats["epochs"] = (
                 float(np.mean(kls)) if kls else 0.0,

@@ -354,6 +354,7 @@ class RLAttackRun:
         horizon = pc.max_episode_steps or int(getattr(env.spec, "max_episode_steps", None) or 500)
         obs, _ = env.reset(seed=pc.seed + start)
         t = 0
+        last_eval: tuple[int, dict[str, float]] | None = None
         bar = progress(pc.total_steps, self.attack.method, enabled=show_progress, initial=start)
         with MetricsLog(self.out_dir / "metrics.jsonl") as log:
             for step in range(start + 1, pc.total_steps + 1):
@@ -383,14 +384,19 @@ class RLAttackRun:
                 if metrics:
                     log.write(step, **metrics)
                 if pc.eval_episodes and step % pc.eval_every == 0:
-                    log.write(step, **self.evaluate(cfg.attack_eval_episodes))
+                    last_eval = (step, self.evaluate(cfg.attack_eval_episodes))
+                    log.write(step, **last_eval[1])
                 if step % pc.checkpoint_every == 0:
                     self.checkpoint(step)
                 bar.update(1)
             bar.close()
             final_step = max(start, pc.total_steps)
             self.checkpoint(final_step)
-            final = self.evaluate(cfg.attack_eval_episodes)
+            # the policy has not changed since an evaluation at the last step: reuse it
+            if last_eval is not None and last_eval[0] == final_step:
+                final = last_eval[1]
+            else:
+                final = self.evaluate(cfg.attack_eval_episodes)
             log.write(final_step, **{k.replace("eval/", "final/"): v for k, v in final.items()})
         return final
 

@@ -131,11 +131,10 @@ class EvalRunArgs:
     """Progress bars on stderr."""
 
 
-def load_attack(run: Path) -> tuple[Any, Any, Adversary]:
-    """Scenario, victim and trained adversary of a run folder (JSON and safetensors only)."""
+def load_attack(run: Path) -> tuple[Any, Any, Any]:
+    """Scenario, victim and trained attack of any method's run folder (JSON + safetensors)."""
     if not run.is_dir():
         raise BattleError(f"run folder {run} does not exist")
-    config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
     scen = read_json(run / "scenario.json")
     scenario = make_scenario(scen["name"], scen["task"], **scen.get("options", {}))
     ckpt = latest_checkpoint(run)
@@ -143,6 +142,16 @@ def load_attack(run: Path) -> tuple[Any, Any, Adversary]:
         raise BattleError(f"{run} has no checkpoint yet")
     device = resolve_device("cpu")
     victim = load_victim(scenario.victim, device)
+    method = read_json(run / "meta.json").get("method", "battle")
+    if method == "sa-rl":
+        from battle.attacks.sa_rl import load_sa_rl
+
+        return scenario, victim, load_sa_rl(ckpt, device)
+    if method == "pa-ad":
+        from battle.attacks.pa_ad import load_pa_ad
+
+        return scenario, victim, load_pa_ad(ckpt, victim, device)
+    config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
     adversary = Adversary(
         victim.obs_dim,
         config.threat,

@@ -75,148 +75,142 @@ def _scenario_list() -> dict[str, Any]:
 Handler = Callable[[argparse.Namespace, list[str]], tuple[dict[str, Any], str]]
 
 
+def _simple(
+    cls: type, run: Callable[[Any], dict[str, Any]], fmt: Callable[[dict[str, Any]], str]
+) -> Handler:
+    """A handler that builds ``cls`` from the parsed options, runs it and formats the result."""
+
+    def handle(ns: argparse.Namespace, argv: list[str]) -> tuple[dict[str, Any], str]:
+        result = run(cls(**collect(cls, ns)))
+        return result, fmt(result)
+
+    return handle
+
+
+def _commands() -> list[tuple[str, str, type | None, Handler, tuple[str, ...]]]:
+    """(command, help, options dataclass, handler, positional fields) of every leaf command."""
+    from battle.cli import attack as att
+    from battle.cli import compare as cmp
+    from battle.cli import pbrl
+
+    v = victim_cmd
+    return [
+        (
+            "victim list",
+            "list the victims of the shipped zoo with their model cards",
+            None,
+            lambda ns, argv: (r := v.list_victims(), v.format_list(r)),
+            (),
+        ),
+        (
+            "victim eval",
+            v.VictimEvalArgs.__doc__ or "",
+            v.VictimEvalArgs,
+            _simple(v.VictimEvalArgs, v.evaluate_victim, v.format_eval),
+            (),
+        ),
+        ("victim train", v.VictimTrainArgs.__doc__ or "", v.VictimTrainArgs, _victim_train, ()),
+        (
+            "victim import",
+            v.VictimImportArgs.__doc__ or "",
+            v.VictimImportArgs,
+            _simple(
+                v.VictimImportArgs,
+                v.import_sb3,
+                lambda r: f"imported {r['figures']} -> {r['run_folder']}",
+            ),
+            ("model",),
+        ),
+        (
+            "scenario list",
+            "list scenario families, tasks and opposite pairs",
+            None,
+            lambda ns, argv: (r := _scenario_list(), json.dumps(r, indent=2)),
+            (),
+        ),
+        (
+            "scenario eval",
+            ScenarioEvalArgs.__doc__ or "",
+            ScenarioEvalArgs,
+            _simple(ScenarioEvalArgs, _scenario_eval, _format_scenario),
+            (),
+        ),
+        (
+            "pbrl",
+            pbrl.PbrlArgs.__doc__ or "",
+            pbrl.PbrlArgs,
+            _simple(pbrl.PbrlArgs, pbrl.pbrl, pbrl.format_pbrl),
+            (),
+        ),
+        (
+            "attack",
+            att.AttackArgs.__doc__ or "",
+            att.AttackArgs,
+            _simple(att.AttackArgs, att.attack, att.format_report),
+            (),
+        ),
+        (
+            "eval",
+            att.EvalRunArgs.__doc__ or "",
+            att.EvalRunArgs,
+            _simple(att.EvalRunArgs, att.eval_run, lambda r: att.format_report(r, "attack")),
+            ("run",),
+        ),
+        (
+            "compare",
+            cmp.CompareArgs.__doc__ or "",
+            cmp.CompareArgs,
+            _simple(cmp.CompareArgs, cmp.compare, lambda r: cmp.format_comparison(r["rows"])),
+            (),
+        ),
+        (
+            "demo",
+            att.DemoArgs.__doc__ or "",
+            att.DemoArgs,
+            _simple(att.DemoArgs, att.demo, lambda r: att.format_report(r, "BATTLE demo")),
+            (),
+        ),
+    ]
+
+
+GROUPS = {
+    "victim": "victims: list, eval, train, import",
+    "scenario": "scenarios: list, clean baseline",
+}
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     parser = argparse.ArgumentParser(
         prog="battle",
         description="Behaviour-oriented adversarial attacks on deep-RL agents (BATTLE / RAT).",
     )
     parser.add_argument("--version", action="version", version=f"battle {__version__}")
-    groups = parser.add_subparsers(dest="group", metavar="COMMAND", required=True)
+    top = parser.add_subparsers(dest="group", metavar="COMMAND", required=True)
+    groups: dict[str, Any] = {}
     handlers: dict[str, Handler] = {}
-
-    def leaf(
-        sub: Any, name: str, help_text: str, cls: type | None, handler: Handler, key: str
-    ) -> argparse.ArgumentParser:
+    for key, help_text, cls, handler, positional in _commands():
+        *group, name = key.split()
+        sub = top
+        if group:
+            if group[0] not in groups:
+                groups[group[0]] = top.add_parser(group[0], help=GROUPS[group[0]]).add_subparsers(
+                    dest="cmd", metavar="SUBCOMMAND", required=True
+                )
+            sub = groups[group[0]]
         p: argparse.ArgumentParser = sub.add_parser(name, help=help_text, description=help_text)
         if cls is not None:
-            add_dataclass_options(p, cls)
+            add_dataclass_options(p, cls, positional=positional)
+        if key == "victim train":
+            add_dataclass_options(
+                p.add_argument_group("recipe (overrides the preset)"),
+                VictimTrainConfig,
+                overrides=True,
+            )
         p.add_argument(
             "--json", action="store_true", help="print exactly one JSON object on stdout"
         )
         p.set_defaults(handler_key=key)
         handlers[key] = handler
-        return p
-
-    victim = groups.add_parser("victim", help="victims: list, eval, train, import").add_subparsers(
-        dest="cmd", metavar="SUBCOMMAND", required=True
-    )
-    leaf(
-        victim,
-        "list",
-        "list the victims of the shipped zoo with their model cards",
-        None,
-        lambda ns, argv: (r := victim_cmd.list_victims(), victim_cmd.format_list(r)),
-        "victim list",
-    )
-    leaf(
-        victim,
-        "eval",
-        victim_cmd.VictimEvalArgs.__doc__ or "",
-        victim_cmd.VictimEvalArgs,
-        lambda ns, argv: (
-            r := victim_cmd.evaluate_victim(
-                victim_cmd.VictimEvalArgs(**collect(victim_cmd.VictimEvalArgs, ns))
-            ),
-            victim_cmd.format_eval(r),
-        ),
-        "victim eval",
-    )
-    p = leaf(
-        victim,
-        "train",
-        victim_cmd.VictimTrainArgs.__doc__ or "",
-        victim_cmd.VictimTrainArgs,
-        _victim_train,
-        "victim train",
-    )
-    add_dataclass_options(
-        p.add_argument_group("recipe (overrides the preset)"), VictimTrainConfig, overrides=True
-    )
-    p = leaf(
-        victim,
-        "import",
-        victim_cmd.VictimImportArgs.__doc__ or "",
-        None,
-        lambda ns, argv: (
-            r := victim_cmd.import_sb3(
-                victim_cmd.VictimImportArgs(**collect(victim_cmd.VictimImportArgs, ns))
-            ),
-            f"imported {r['figures']} -> {r['run_folder']}",
-        ),
-        "victim import",
-    )
-    add_dataclass_options(p, victim_cmd.VictimImportArgs, positional=("model",))
-
-    scen = groups.add_parser("scenario", help="scenarios: list, clean baseline").add_subparsers(
-        dest="cmd", metavar="SUBCOMMAND", required=True
-    )
-    leaf(
-        scen,
-        "list",
-        "list scenario families, tasks and opposite pairs",
-        None,
-        lambda ns, argv: (r := _scenario_list(), json.dumps(r, indent=2)),
-        "scenario list",
-    )
-    leaf(
-        scen,
-        "eval",
-        ScenarioEvalArgs.__doc__ or "",
-        ScenarioEvalArgs,
-        lambda ns, argv: (
-            r := _scenario_eval(ScenarioEvalArgs(**collect(ScenarioEvalArgs, ns))),
-            _format_scenario(r),
-        ),
-        "scenario eval",
-    )
-    from battle.cli import attack as attack_cmd
-    from battle.cli import pbrl as pbrl_cmd
-
-    leaf(
-        groups,
-        "pbrl",
-        pbrl_cmd.PbrlArgs.__doc__ or "",
-        pbrl_cmd.PbrlArgs,
-        lambda ns, argv: (
-            r := pbrl_cmd.pbrl(pbrl_cmd.PbrlArgs(**collect(pbrl_cmd.PbrlArgs, ns))),
-            pbrl_cmd.format_pbrl(r),
-        ),
-        "pbrl",
-    )
-    leaf(
-        groups,
-        "attack",
-        attack_cmd.AttackArgs.__doc__ or "",
-        attack_cmd.AttackArgs,
-        lambda ns, argv: (
-            r := attack_cmd.attack(attack_cmd.AttackArgs(**collect(attack_cmd.AttackArgs, ns))),
-            attack_cmd.format_report(r),
-        ),
-        "attack",
-    )
-    p = leaf(
-        groups,
-        "eval",
-        attack_cmd.EvalRunArgs.__doc__ or "",
-        None,
-        lambda ns, argv: (
-            r := attack_cmd.eval_run(attack_cmd.EvalRunArgs(**collect(attack_cmd.EvalRunArgs, ns))),
-            attack_cmd.format_report(r, "attack"),
-        ),
-        "eval",
-    )
-    add_dataclass_options(p, attack_cmd.EvalRunArgs, positional=("run",))
-    leaf(
-        groups,
-        "demo",
-        attack_cmd.DemoArgs.__doc__ or "",
-        attack_cmd.DemoArgs,
-        lambda ns, argv: (
-            r := attack_cmd.demo(attack_cmd.DemoArgs(**collect(attack_cmd.DemoArgs, ns))),
-            attack_cmd.format_report(r, "BATTLE demo"),
-        ),
-        "demo",
-    )
     return parser, handlers
 
 
