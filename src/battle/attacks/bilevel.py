@@ -7,7 +7,6 @@ in :mod:`battle.attacks.battle` reads like Algorithm 1 and the maths stays testa
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from battle.agents.networks import TanhGaussianActor
 from battle.agents.sac import SAC
@@ -86,9 +85,3 @@ def outer_update(
         param.grad = grads[name].detach()
     weight_opt.step()
     return float(value)
-
-
-def freeze_grads(module: nn.Module) -> None:
-    """Drop stale gradients a module may hold (the critic after the meta-gradient)."""
-    for p in module.parameters():
-        p.grad = None

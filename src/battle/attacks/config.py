@@ -1,0 +1,100 @@
+"""The BATTLE attack's configuration and its named presets."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+from battle.attacks.threat import ThreatModel
+from battle.errors import BattleError
+from battle.preferences.pebble import PEBBLE_PRESETS, PebbleConfig
+
+Intention = Literal["pebble", "expert"]
+
+
+@dataclass(frozen=True)
+class BattleConfig:
+    """The BATTLE attack: PEBBLE schedule, threat model, adversary, h_w and ablations."""
+
+    pebble: PebbleConfig = field(default_factory=lambda: PEBBLE_PRESETS["paper"])
+    """Preference schedule, label budget, intention SAC, total steps, evaluation, seed."""
+    threat: ThreatModel = field(default_factory=ThreatModel)
+    """Budget eps, norm and perturbed dimensions."""
+    adversary_hidden: tuple[int, ...] = (256, 256, 256)
+    """Hidden widths of pi_alpha."""
+    adversary_lr: float = 3e-4
+    """Adam learning rate of pi_alpha (Table 3)."""
+    adversary_batch: int = 1024
+    """Replay states per inner and outer step (Table 3)."""
+    adversary_log_std_bounds: tuple[float, float] = (-5.0, -0.7)
+    """Pre-tanh log-std bounds of pi_alpha (the authors' attacker)."""
+    inner_every: int = 100
+    """Env steps between inner phases."""
+    inner_updates: int = 10
+    """Adam steps of pi_alpha per inner phase."""
+    outer_every: int = 1000
+    """Env steps between outer (h_w) updates."""
+    eta: float = 3e-4
+    """Step size of the one-step lookahead alpha_hat = alpha - eta * grad L_att."""
+    weight_hidden: tuple[int, ...] = (64, 64)
+    """Hidden widths of h_w."""
+    weight_lr: float = 1e-3
+    """Adam learning rate of h_w."""
+    weighting: bool = True
+    """Learn h_w (off: every state weighs 1; the Table 2 ablation)."""
+    combined: bool = True
+    """Collect data with the combined policy (off: the perturbed victim always acts)."""
+    intention: Intention = "pebble"
+    """pebble (learned from preferences) or expert (the target task's scripted expert)."""
+    expert_std: float = 0.1
+    """Fixed std of the given expert intention's action distribution."""
+    attack_eval_episodes: int = 10
+    """Episodes of each attack evaluation (the victim under the deterministic adversary)."""
+
+    def __post_init__(self) -> None:
+        for name in ("adversary_batch", "inner_every", "inner_updates", "outer_every"):
+            if getattr(self, name) < 1:
+                raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):
+            raise BattleError("adversary_lr, weight_lr and eta must be > 0")
+        if self.intention not in ("pebble", "expert"):
+            raise BattleError(f"unknown intention {self.intention!r}; valid: pebble, expert")
+
+
+def battle_preset(name: str, **overrides: Any) -> BattleConfig:
+    """A named BATTLE preset with overrides.
+
+    ``paper``: the paper's Table 3 and the official code's schedule (1M steps). ``cpu``: the
+    PEBBLE cpu preset (30k steps, 640 labels) with a 256x2 adversary learning at one Adam step
+    (lr 1e-3) per env step, since 30k steps at the paper's 10 steps per 100 are too few
+    updates. ``demo``: ``cpu`` cut to 25k steps (``battle demo``). ``tiny``: seconds (tests).
+    """
+    if name not in (*PEBBLE_PRESETS, "demo"):
+        raise BattleError(f"unknown preset {name!r}; valid: {', '.join((*PEBBLE_PRESETS, 'demo'))}")
+    if name == "tiny":
+        base = BattleConfig(
+            pebble=PEBBLE_PRESETS["tiny"],
+            adversary_hidden=(32, 32),
+            adversary_batch=32,
+            inner_every=10,
+            inner_updates=2,
+            outer_every=20,
+            weight_hidden=(16,),
+            attack_eval_episodes=1,
+        )
+    elif name in ("cpu", "demo"):
+        pebble = PEBBLE_PRESETS["cpu"]
+        if name == "demo":
+            pebble = replace(pebble, total_steps=25_000, buffer_size=25_000)
+        base = BattleConfig(
+            pebble=pebble,
+            adversary_hidden=(256, 256),
+            adversary_batch=512,
+            adversary_lr=1e-3,
+            inner_every=10,
+            inner_updates=10,
+            attack_eval_episodes=5,
+        )
+    else:
+        base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])
+    return replace(base, **overrides)
