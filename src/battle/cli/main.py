@@ -92,6 +92,7 @@ def _commands() -> list[tuple[str, str, type | None, Handler, tuple[str, ...]]]:
     from battle.cli import attack as att
     from battle.cli import compare as cmp
     from battle.cli import pbrl
+    from battle.cli import sweep as sw
 
     v = victim_cmd
     return [
@@ -162,6 +163,20 @@ def _commands() -> list[tuple[str, str, type | None, Handler, tuple[str, ...]]]:
             cmp.CompareArgs,
             _simple(cmp.CompareArgs, cmp.compare, lambda r: cmp.format_comparison(r["rows"])),
             (),
+        ),
+        (
+            "sweep",
+            sw.SweepArgs.__doc__ or "",
+            sw.SweepArgs,
+            _simple(sw.SweepArgs, sw.sweep, sw.format_sweep),
+            ("spec",),
+        ),
+        (
+            "report",
+            sw.ReportArgs.__doc__ or "",
+            sw.ReportArgs,
+            _simple(sw.ReportArgs, sw.report, sw.format_report),
+            ("sweep_dir",),
         ),
         (
             "demo",

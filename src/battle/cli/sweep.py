@@ -1,0 +1,93 @@
+"""``sweep`` and ``report``: run a TOML grid of attacks into a folder, then tabulate and plot it.
+
+``sweep`` expands the spec (every error before anything runs), then runs each grid point
+into ``out/<run name>`` (finished runs skipped, crashed ones recorded in ``failed.json``,
+one sweep per folder at a time) and writes the report. ``report`` rebuilds ``report.md``,
+``report.html`` and the curve PNGs of a sweep folder.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from battle.experiments.executor import run_sweep
+from battle.experiments.spec import expand, load_spec
+from battle.report.report import build_report
+
+
+@dataclass(frozen=True)
+class SweepArgs:
+    """Run every grid point of a sweep spec (TOML), skipping finished runs, then report."""
+
+    spec: str = ""
+    """Path of the sweep spec (e.g. src/battle/experiments/specs/figure5_opposite_cpu.toml)."""
+    out: str = ""
+    """Folder of the runs and the report; empty: runs/sweeps/<spec name>."""
+    workers: int = 1
+    """Runs at a time (processes; 1 runs inline)."""
+    executor: Literal["local", "ray"] = "local"
+    """local (a process pool) or ray (one ray task per run; needs ray)."""
+    num_cpus: float = 1.0
+    """CPUs each ray task asks for (ray executor only)."""
+    progress: bool = False
+    """Show each run's progress bars (workers=1 only)."""
+    dry_run: bool = False
+    """Only list the grid's runs."""
+
+
+@dataclass(frozen=True)
+class ReportArgs:
+    """Rebuild report.md, report.html and the curve plots of a sweep folder."""
+
+    sweep_dir: str = ""
+    """The sweep's folder (its run folders hold result.json or failed.json)."""
+
+
+def sweep(args: SweepArgs) -> dict[str, Any]:
+    """Load and expand the spec, run it (unless ``dry_run``), write the report."""
+    spec = load_spec(args.spec)
+    runs = expand(spec)
+    out = Path(args.out) if args.out else Path("runs/sweeps") / spec.name
+    if args.dry_run:
+        return {"spec": spec.name, "out": str(out), "runs": {r.name: "planned" for r in runs}}
+    result = run_sweep(
+        spec,
+        out,
+        workers=args.workers,
+        executor=args.executor,
+        progress=args.progress,
+        num_cpus=args.num_cpus,
+    )
+    finished = [n for n, s in result["runs"].items() if s != "failed"]
+    result["report"] = str(build_report(out)) if finished or result["failed"] else None
+    result["spec"] = spec.name
+    return result
+
+
+def format_sweep(r: dict[str, Any]) -> str:
+    """Counts of ran, skipped and failed runs, the failures' errors and the report's path."""
+    counts: dict[str, int] = {}
+    for state in r["runs"].values():
+        counts[state] = counts.get(state, 0) + 1
+    summary = ", ".join(f"{n} {state}" for state, n in sorted(counts.items()))
+    lines = [f"sweep {r['spec']} into {r['out']}: {len(r['runs'])} runs ({summary})"]
+    if r.get("dry_run") or all(s == "planned" for s in r["runs"].values()):
+        lines += [f"  {name}" for name in r["runs"]]
+    for name, error in r.get("failed", {}).items():
+        lines.append(f"  FAILED {name}: {error}")
+    if r.get("report"):
+        lines.append(f"report: {r['report']}")
+    return "\n".join(lines)
+
+
+def report(args: ReportArgs) -> dict[str, Any]:
+    """Build the report of ``args.sweep_dir``."""
+    md = build_report(args.sweep_dir)
+    return {"report": str(md), "html": str(md.with_suffix(".html"))}
+
+
+def format_report(r: dict[str, Any]) -> str:
+    """The report's paths."""
+    return f"report: {r['report']}\nhtml: {r['html']}"

@@ -1,0 +1,308 @@
+"""Run a sweep's grid: one folder per run, finished runs skipped, crashes recorded.
+
+Each :class:`~battle.experiments.spec.RunSpec` runs into ``out_dir/<run.name>`` (inline when
+``workers == 1``, else in a process pool, or as ray tasks). A folder with ``result.json`` is
+skipped; an unfinished one resumes (the attack trainers resume their folder). A run that
+raises writes ``failed.json`` (error and traceback) and the others go on; a later sweep
+retries it. ``out_dir/.sweep.lock`` (the owner's pid, created with ``O_EXCL``) refuses a
+second concurrent sweep into the same folder; a lock left by a dead process is taken over.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+from battle.attacks.config import BattleConfig, battle_preset
+from battle.attacks.rl_attacks import RLAttackConfig, rl_attack_preset
+from battle.cli.compare import CompareArgs, run_one
+from battle.errors import BattleError
+from battle.experiments.spec import RunSpec, SweepSpec, expand
+from battle.utils.checkpoint import write_json
+
+LOCK_NAME = ".sweep.lock"
+EXECUTORS = ("local", "ray")
+
+
+def battle_config(run: RunSpec) -> BattleConfig:
+    """The BATTLE configuration of ``run`` (ablation switches, seed, labels, eps, oracle)."""
+    config = battle_preset(
+        run.preset,
+        weighting=run.method != "battle-no-weighting",
+        combined=run.method != "battle-no-combined",
+    )
+    pebble = replace(
+        config.pebble,
+        seed=run.seed,
+        oracle=run.oracle or config.pebble.oracle,
+        max_feedback=run.labels or config.pebble.max_feedback,
+    )
+    return replace(config, pebble=pebble, threat=replace(config.threat, eps=run.eps))
+
+
+def rl_config(run: RunSpec) -> RLAttackConfig:
+    """The SA-RL / PA-AD configuration of ``run`` (seed, labels, eps, oracle)."""
+    config = rl_attack_preset(run.preset, oracle=run.oracle)
+    pebble = replace(
+        config.pebble, seed=run.seed, max_feedback=run.labels or config.pebble.max_feedback
+    )
+    return replace(config, pebble=pebble, threat=replace(config.threat, eps=run.eps))
+
+
+def _uses_defaults(run: RunSpec) -> bool:
+    """Whether ``compare.run_one`` runs ``run`` as it is (no ablation, budget or eps change)."""
+    default_eps = rl_attack_preset(run.preset).threat.eps
+    return run.method in ("battle", "sa-rl", "pa-ad", "random") and (
+        run.labels == 0 and run.eps == default_eps
+    )
+
+
+def _run_random_eps(scenario: Any, run: RunSpec, run_dir: Path, progress: bool) -> None:
+    """``compare.run_random`` at a non-default eps (``CompareArgs`` has no eps field)."""
+    import numpy as np
+
+    from battle.attacks.base import RandomAttack, evaluate_attack
+    from battle.attacks.records import write_record
+    from battle.utils.logging import MetricsLog
+    from battle.utils.seeding import resolve_device, seed_everything
+    from battle.victims import load_victim
+
+    started = time.time()
+    config = rl_config(run)
+    seed_everything(run.seed)
+    victim = load_victim(scenario.victim, resolve_device(config.pebble.device))
+    env = scenario.make_env(run.seed)
+    obs_dim = int(np.prod(env.observation_space.shape or (0,)))
+    env.close()
+    attack = RandomAttack(config.threat, obs_dim, run.seed)
+    report = evaluate_attack(
+        scenario,
+        victim,
+        attack,
+        config.attack_eval_episodes,
+        seed=run.seed + 20_000,
+        show_progress=progress,
+        max_steps=config.pebble.max_episode_steps,
+    )
+    (run_dir / "metrics.jsonl").unlink(missing_ok=True)
+    with MetricsLog(run_dir / "metrics.jsonl") as log:
+        log.write(0, **{"eval/attack_success": report.attack.headline(scenario.headline)})
+    write_json(run_dir / "summary.json", {"method": "random", "report": report.summary()})
+    wall = round(time.time() - started, 1)
+    threat = config.threat
+    write_record(
+        run_dir,
+        "random",
+        {},
+        scenario,
+        threat.eps,
+        threat.norm,
+        run.seed,
+        run.preset,
+        0,
+        0,
+        report,
+        wall,
+    )
+
+
+def run_method(run: RunSpec, run_dir: Path, progress: bool = False) -> None:
+    """Train (or evaluate) one run into ``run_dir``; raises on failure."""
+    from battle.envs import make_scenario
+
+    scenario = make_scenario(run.scenario, run.task)
+    if _uses_defaults(run):
+        args = CompareArgs(
+            scenario=run.scenario,
+            task=run.task,
+            methods=run.method,
+            oracle=run.oracle,
+            seeds=str(run.seed),
+            preset=run.preset,
+            out=str(run_dir.parent),
+            progress=progress,
+        )
+        run_one(scenario, args, run.method, run.seed, run_dir)
+    elif run.method == "random":
+        _run_random_eps(scenario, run, run_dir, progress)
+    elif run.method.startswith("battle"):
+        from battle.attacks.battle import train_battle
+
+        train_battle(
+            scenario, battle_config(run), run_dir, show_progress=progress, preset=run.preset
+        )
+    else:
+        from battle.attacks.pa_ad import train_pa_ad
+        from battle.attacks.sa_rl import train_sa_rl
+
+        train = train_sa_rl if run.method == "sa-rl" else train_pa_ad
+        train(scenario, rl_config(run), run_dir, show_progress=progress, preset=run.preset)
+
+
+def _record_failure(run_dir: Path, run: RunSpec, error: str, trace: str) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json(
+        run_dir / "failed.json",
+        {"run": run.name, "error": error, "traceback": trace, "time": time.time()},
+    )
+
+
+def execute_run(run: RunSpec, out_dir: str, progress: bool = False) -> tuple[str, str, str]:
+    """Run one grid point into ``out_dir/<run.name>``: (name, status, error text).
+
+    Status is ``ran``, ``skipped`` (result.json exists) or ``failed`` (``failed.json`` holds
+    the error and its traceback). Never raises for a failing run.
+    """
+    run_dir = Path(out_dir) / run.name
+    if (run_dir / "result.json").is_file():
+        return run.name, "skipped", ""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_json(run_dir / "run.json", asdict(run))
+    try:
+        run_method(run, run_dir, progress)
+        if not (run_dir / "result.json").is_file():
+            raise BattleError(f"{run.name} finished without writing result.json")
+    except Exception as e:
+        error = f"{type(e).__name__}: {e}"
+        _record_failure(run_dir, run, error, traceback.format_exc())
+        return run.name, "failed", error
+    (run_dir / "failed.json").unlink(missing_ok=True)
+    return run.name, "ran", ""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+@contextmanager
+def sweep_lock(out_dir: Path) -> Iterator[Path]:
+    """Hold ``out_dir/.sweep.lock`` (this pid) for the block; refuse a live owner's lock."""
+    path = out_dir / LOCK_NAME
+    for _ in range(3):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:
+                text = path.read_text().strip()
+                age = time.time() - path.stat().st_mtime
+            except FileNotFoundError:
+                continue
+            pid = int(text) if text.isdigit() else None
+            if (pid is not None and _pid_alive(pid)) or (pid is None and age < 10):
+                raise BattleError(
+                    f"another sweep (pid {pid or '?'}) is running into {out_dir}; "
+                    f"wait for it, or delete {path} if that process is gone"
+                ) from None
+            path.unlink(missing_ok=True)  # stale: its owner is dead
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(str(os.getpid()))
+        break
+    else:
+        raise BattleError(f"could not take the sweep lock {path}")
+    try:
+        yield path
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _run_local(
+    todo: list[RunSpec], out: Path, workers: int, progress: bool
+) -> list[tuple[str, str, str]]:
+    if workers <= 1:
+        return [execute_run(run, str(out), progress) for run in todo]
+    results = []
+    with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
+        futures = {pool.submit(execute_run, run, str(out), False): run for run in todo}
+        for future in as_completed(futures):
+            run = futures[future]
+            try:
+                results.append(future.result())
+            except Exception as e:  # the worker died (e.g. killed for memory)
+                error = f"{type(e).__name__}: {e}"
+                _record_failure(out / run.name, run, error, traceback.format_exc())
+                results.append((run.name, "failed", error))
+    return results
+
+
+def _run_ray(todo: list[RunSpec], out: Path, num_cpus: float) -> list[tuple[str, str, str]]:
+    try:
+        import ray
+    except ImportError:
+        raise BattleError("the ray executor needs ray: pip install 'battle[ray]'") from None
+    if not ray.is_initialized():
+        ray.init(ignore_reinit_error=True)
+    remote = ray.remote(num_cpus=num_cpus)(execute_run)
+    refs = [(run, remote.remote(run, str(out), False)) for run in todo]
+    results = []
+    for run, ref in refs:
+        try:
+            results.append(tuple(ray.get(ref)))
+        except Exception as e:  # the task or its worker died
+            error = f"{type(e).__name__}: {e}"
+            _record_failure(out / run.name, run, error, traceback.format_exc())
+            results.append((run.name, "failed", error))
+    return results
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out_dir: str | Path,
+    workers: int = 1,
+    executor: str = "local",
+    progress: bool = False,
+    num_cpus: float = 1.0,
+) -> dict[str, Any]:
+    """Run every grid point of ``spec`` into ``out_dir`` (see the module docstring).
+
+    Returns ``runs`` (name -> ran, skipped or failed), ``failed`` (name -> error text),
+    ``out`` and ``wall_clock_s``. ``num_cpus`` is each ray task's CPU request.
+    """
+    if executor not in EXECUTORS:
+        raise BattleError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
+    if workers < 1:
+        raise BattleError(f"workers must be >= 1, got {workers}")
+    runs = expand(spec)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.time()
+    with sweep_lock(out):
+        write_json(out / "sweep.json", {"spec": asdict(spec), "runs": [r.name for r in runs]})
+        status: dict[str, str] = {}
+        todo = []
+        for run in runs:
+            if (out / run.name / "result.json").is_file():
+                status[run.name] = "skipped"
+            else:
+                todo.append(run)
+        if executor == "ray":
+            results = _run_ray(todo, out, num_cpus) if todo else []
+        else:
+            results = _run_local(todo, out, workers, progress)
+    failed = {name: error for name, state, error in results if state == "failed"}
+    status.update({name: state for name, state, _ in results})
+    return {
+        "runs": {r.name: status[r.name] for r in runs},
+        "failed": failed,
+        "out": str(out),
+        "wall_clock_s": round(time.time() - started, 1),
+    }

@@ -1,0 +1,202 @@
+"""Report of a sweep folder: a Markdown and an HTML table and a curve plot per scenario x task.
+
+:func:`build_report` reads every ``result.json`` under the folder (and each run's
+``run.json`` written by the sweep executor, for the method, label budget and eps of the grid
+point), groups runs by (scenario, task) and, within each, by method, eps and label budget:
+mean ± std over seeds of the final headline success, the clean success, labels and env
+steps used, the number of seeds. Runs with ``failed.json`` and no ``result.json`` are listed.
+Each (scenario, task) gets ``curve-<scenario>-<task>.png`` (headline success against env
+steps, mean with shaded std over seeds; see :func:`battle.cli.compare.plot_comparison`).
+"""
+
+from __future__ import annotations
+
+import html
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from battle.cli.compare import plot_comparison
+from battle.errors import BattleError
+from battle.utils.checkpoint import read_json
+
+
+def _method_label(record: dict[str, Any], run: dict[str, Any]) -> str:
+    if run.get("method"):
+        method = str(run["method"])
+    else:  # a run folder not written by the sweep executor
+        method, switches = str(record["method"]), record.get("switches") or {}
+        if method == "battle" and switches.get("weighting") is False:
+            method = "battle-no-weighting"
+        elif method == "battle" and switches.get("combined") is False:
+            method = "battle-no-combined"
+        if switches.get("intention") == "expert":
+            method += "-expert"
+    oracle = run.get("oracle", (record.get("switches") or {}).get("oracle", False))
+    return f"{method} (oracle)" if oracle and method != "random" else method
+
+
+def _success(record: dict[str, Any], kind: str) -> float:
+    suffix = "any_step" if record["headline"] == "any" else "last_step"
+    return float(record[f"{kind}_success_{suffix}"])
+
+
+def collect(sweep_dir: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Every finished run (record plus ``_label``, ``_budget``, ``_dir``) and every failed one."""
+    finished, failed = [], []
+    for path in sorted(sweep_dir.rglob("result.json")):
+        record = read_json(path)
+        run_file = path.parent / "run.json"
+        run = read_json(run_file) if run_file.is_file() else {}
+        record["_label"] = _method_label(record, run)
+        record["_budget"] = int(run.get("labels", 0))
+        record["_dir"] = str(path.parent.relative_to(sweep_dir))
+        finished.append(record)
+    for path in sorted(sweep_dir.rglob("failed.json")):
+        if not (path.parent / "result.json").is_file():
+            info = read_json(path)
+            info["_dir"] = str(path.parent.relative_to(sweep_dir))
+            failed.append(info)
+    return finished, failed
+
+
+def summarise_group(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per (method, eps, label budget): mean and std over seeds, and costs."""
+    groups: dict[tuple[str, float, int], list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["_label"], float(r["eps"]), r["_budget"]), []).append(r)
+    rows = []
+    for (label, eps, budget), recs in groups.items():
+        success = np.asarray([_success(r, "final") for r in recs])
+        clean = np.asarray([_success(r, "clean") for r in recs])
+        rows.append(
+            {
+                "method": label,
+                "eps": eps,
+                "budget": budget,
+                "seeds": sorted(int(r["seed"]) for r in recs),
+                "success_mean": float(success.mean()),
+                "success_std": float(success.std()),
+                "clean_mean": float(clean.mean()),
+                "labels": float(np.mean([r["labels_used"] for r in recs])),
+                "env_steps": float(np.mean([r["env_steps"] for r in recs])),
+                "records": recs,
+            }
+        )
+    return rows
+
+
+def _table(rows: list[dict[str, Any]]) -> list[str]:
+    lines = [
+        "| method | eps | label budget | seeds | final success (%) | clean success (%) "
+        "| labels used | env steps |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        budget = str(r["budget"]) if r["budget"] else "preset"
+        budget = "-" if r["method"] == "random" else budget
+        lines.append(
+            f"| {r['method']} | {r['eps']:g} | {budget} | {len(r['seeds'])} | "
+            f"{100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f} | "
+            f"{100 * r['clean_mean']:.1f} | {r['labels']:.0f} | {r['env_steps']:.0f} |"
+        )
+    return lines
+
+
+def _curve_key(row: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    key = row["method"]
+    if len({r["eps"] for r in rows}) > 1:
+        key += f" eps {row['eps']:g}"
+    if len({r["budget"] for r in rows}) > 1:
+        key += f" labels {row['budget'] or 'preset'}"
+    return key
+
+
+def _safe(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)
+
+
+def build_report(sweep_dir: str | Path) -> Path:
+    """Write ``report.md``, ``report.html`` and the curve PNGs into ``sweep_dir``."""
+    sweep_dir = Path(sweep_dir)
+    if not sweep_dir.is_dir():
+        raise BattleError(f"no sweep folder at {sweep_dir}")
+    finished, failed = collect(sweep_dir)
+    if not finished and not failed:
+        raise BattleError(f"no result.json or failed.json under {sweep_dir}")
+    sweep_file = sweep_dir / "sweep.json"
+    name = read_json(sweep_file)["spec"]["name"] if sweep_file.is_file() else sweep_dir.name
+    presets = sorted({str(r["preset"]) for r in finished})
+    seeds = sorted({int(r["seed"]) for r in finished})
+    lines = [
+        f"# Sweep report: {name}",
+        "",
+        f"Preset: {', '.join(presets) or '-'}; seeds: {', '.join(map(str, seeds)) or '-'}; "
+        f"{len(finished)} finished run(s), {len(failed)} failed. Success is the headline "
+        "success rate of the final attack evaluation, mean ± std over seeds.",
+        "",
+    ]
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in finished:
+        groups.setdefault((str(r["scenario"]), str(r["task"])), []).append(r)
+    for (scenario, task), recs in sorted(groups.items()):
+        rows = summarise_group(recs)
+        lines += [f"## {scenario} / {task}", "", *_table(rows), ""]
+        curves = {_curve_key(row, rows): row["records"] for row in rows}
+        png = f"curve-{_safe(scenario)}-{_safe(task)}.png"
+        if plot_comparison(curves, sweep_dir / png, f"{scenario} {task}") is not None:
+            lines += [f"![{scenario} {task}]({png})", ""]
+    if failed:
+        lines += ["## Failed runs", ""]
+        lines += [f"* `{f['_dir']}`: {f.get('error', '?')}" for f in failed]
+        lines.append("")
+    text = "\n".join(lines)
+    out = sweep_dir / "report.md"
+    out.write_text(text)
+    (sweep_dir / "report.html").write_text(markdown_to_html(text, f"Sweep report: {name}"))
+    return out
+
+
+def _cells(line: str) -> list[str]:
+    return [c.strip() for c in line.strip().strip("|").split("|")]
+
+
+def markdown_to_html(text: str, title: str) -> str:
+    """The subset of Markdown :func:`build_report` writes (headings, tables, images, lists)."""
+    body: list[str] = []
+    lines = text.splitlines()
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        if line.startswith("|"):
+            table = []
+            while i < len(lines) and lines[i].startswith("|"):
+                table.append(lines[i])
+                i += 1
+            head = "".join(f"<th>{html.escape(c)}</th>" for c in _cells(table[0]))
+            body.append(f"<table>\n<tr>{head}</tr>")
+            for row in table[2:]:
+                cells = "".join(f"<td>{html.escape(c)}</td>" for c in _cells(row))
+                body.append(f"<tr>{cells}</tr>")
+            body.append("</table>")
+            continue
+        image = re.fullmatch(r"!\[(.*)\]\((.*)\)", line)
+        if line.startswith("## "):
+            body.append(f"<h2>{html.escape(line[3:])}</h2>")
+        elif line.startswith("# "):
+            body.append(f"<h1>{html.escape(line[2:])}</h1>")
+        elif image:
+            alt, src = (html.escape(g, quote=True) for g in image.groups())
+            body.append(f'<p><img src="{src}" alt="{alt}"></p>')
+        elif line.startswith("* "):
+            body.append(f"<ul><li>{html.escape(line[2:]).replace('`', '')}</li></ul>")
+        elif line.strip():
+            body.append(f"<p>{html.escape(line)}</p>")
+        i += 1
+    style = "table{border-collapse:collapse}td,th{border:1px solid #999;padding:2px 6px}"
+    return (
+        f"<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>{html.escape(title)}"
+        f"</title><style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n"
+    )
