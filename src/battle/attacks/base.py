@@ -108,3 +108,26 @@ def evaluate_attack(
             scenario, victim.act, episodes, seed, show_progress, "clean", max_steps
         )
     return AttackReport(attacked, clean, scenario.headline)
+
+
+def training_eval(
+    scenario: Scenario,
+    victim: Victim,
+    attack: Attack,
+    episodes: int,
+    seed: int,
+    max_steps: int | None,
+    labels: int,
+) -> dict[str, float]:
+    """The periodic in-training evaluation every attack logs (``eval/...`` metrics)."""
+    report = evaluate_attack(
+        scenario, victim, attack, episodes, seed, with_clean=False, max_steps=max_steps
+    )
+    a = report.attack
+    return {
+        "eval/attack_success": a.headline(scenario.headline),
+        "eval/attack_success_any": a.success_any,
+        "eval/attack_success_last": a.success_last,
+        "eval/target_return": a.mean_target_return,
+        "eval/labels": float(labels),
+    }

@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from battle.attacks.adversary import Adversary
-from battle.attacks.base import evaluate_attack
+from battle.attacks.base import evaluate_attack, training_eval
 from battle.attacks.bilevel import inner_update, intention_distribution, outer_update, state_weights
 from battle.attacks.config import BattleConfig, battle_preset
 from battle.attacks.records import write_record
@@ -201,23 +201,15 @@ class BattleRun:
     # --- evaluation and checkpoints -----------------------------------------------------------
 
     def evaluate(self, episodes: int) -> dict[str, float]:
-        report = evaluate_attack(
+        return training_eval(
             self.scenario,
             self.victim,
             self.adversary,
             episodes,
             seed=self.config.pebble.seed + 10_000,
-            with_clean=False,
             max_steps=self.config.pebble.max_episode_steps,
+            labels=len(self.learner.pebble.labels),
         )
-        a = report.attack
-        return {
-            "eval/attack_success": a.headline(self.scenario.headline),
-            "eval/attack_success_any": a.success_any,
-            "eval/attack_success_last": a.success_last,
-            "eval/target_return": a.mean_target_return,
-            "eval/labels": float(len(self.learner.pebble.labels)),
-        }
 
     def checkpoint(self, step: int) -> None:
         self.state.update(step=step)

@@ -42,7 +42,7 @@ from safetensors.numpy import save_file as save_numpy
 from safetensors.torch import save_file as save_torch
 
 from battle.agents.ppo import PPO, PPOConfig, Rollout
-from battle.attacks.base import AttackReport, evaluate_attack
+from battle.attacks.base import AttackReport, evaluate_attack, training_eval
 from battle.attacks.records import write_record
 from battle.attacks.threat import Norm, ThreatModel
 from battle.envs.scenarios import Scenario
@@ -403,23 +403,15 @@ class RLAttackRun:
     # --- evaluation and checkpoints -----------------------------------------------------------
 
     def evaluate(self, episodes: int) -> dict[str, float]:
-        report = evaluate_attack(
+        return training_eval(
             self.scenario,
             self.victim,
             self.attack,
             episodes,
             seed=self.config.pebble.seed + 10_000,
-            with_clean=False,
             max_steps=self.config.pebble.max_episode_steps,
+            labels=len(self.pebble.labels),
         )
-        a = report.attack
-        return {
-            "eval/attack_success": a.headline(self.scenario.headline),
-            "eval/attack_success_any": a.success_any,
-            "eval/attack_success_last": a.success_last,
-            "eval/target_return": a.mean_target_return,
-            "eval/labels": float(len(self.pebble.labels)),
-        }
 
     def checkpoint(self, step: int) -> None:
         self.state.update(step=step, rollout_len=len(self.rollout["obs"]))
