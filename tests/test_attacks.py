@@ -10,7 +10,7 @@ import torch
 
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import RandomAttack, perturb
-from battle.attacks.battle import BattleConfig, battle_preset, train_battle
+from battle.attacks.battle import BattleConfig, BattleRun, battle_preset, train_battle
 from battle.attacks.threat import ThreatModel
 from battle.cli.main import main
 from battle.envs.scenarios import make_scenario
@@ -88,7 +88,8 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    "ablation", [{"weighting": False}, {"combined": False}, {"intention": "expert"}]
+    "ablation",
+    [{"weighting": False}, {"combined": False}, {"intention": "expert"}, {"intention": "none"}],
 )
 def test_ablations_run(tmp_path: Path, ablation: dict) -> None:  # type: ignore[type-arg]
     summary = train_battle(make_scenario(*SCENARIO), _tiny(**ablation), tmp_path / "run")
@@ -140,7 +141,7 @@ def test_battle_eval_loads_baseline_runs(
     tmp_path: Path, method: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from battle.attacks.pa_ad import train_pa_ad
-    from battle.attacks.rl_attacks import rl_attack_preset
+    from battle.attacks.rl_config import rl_attack_preset
     from battle.attacks.sa_rl import train_sa_rl
 
     config = rl_attack_preset("tiny")
@@ -152,3 +153,41 @@ def test_battle_eval_loads_baseline_runs(
     )
     assert code == 0
     assert json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1
+
+
+def test_without_intention_the_adversary_is_the_sac_actor(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scenario, config = make_scenario(*SCENARIO), _tiny(intention="none")
+    train_battle(scenario, config, tmp_path / "run")
+    trained = BattleRun(scenario, config, tmp_path / "run")  # resumes the finished run
+    fresh = BattleRun(scenario, config, tmp_path / "fresh")
+    try:
+        assert trained.adversary.net is trained.learner.agent.actor
+        a, b = trained.adversary.net.state_dict(), fresh.adversary.net.state_dict()
+        assert any(not torch.equal(a[k], b[k]) for k in a)  # SAC trained the adversary
+    finally:
+        trained.close()
+        fresh.close()
+    code = main(["eval", str(tmp_path / "run"), "--episodes", "1", "--no-progress", "--json"])
+    assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1
+
+
+def test_pretrained_intention_is_loaded_kept_fixed_and_counted(tmp_path: Path) -> None:
+    from battle.preferences.intention import train_intention
+    from battle.utils.checkpoint import load_tensors
+
+    scenario, config = make_scenario(*SCENARIO), _tiny()
+    pbrl = train_intention(scenario, config.pebble, tmp_path / "pbrl")
+    pretrained = replace(config, intention="pretrained", intention_run=str(tmp_path / "pbrl"))
+    summary = train_battle(scenario, pretrained, tmp_path / "attack")
+    assert summary["labels"] == pbrl["labelled"] > 0  # the intention's labels count
+    given = load_tensors(tmp_path / "pbrl" / "checkpoint" / "actor.safetensors")
+    kept = load_tensors(tmp_path / "attack" / "checkpoint" / "actor.safetensors")
+    assert all(torch.equal(given[k], kept[k]) for k in given)
+    with pytest.raises(BattleError, match="not on this scenario"):
+        train_battle(make_scenario("opposite", "door-lock"), pretrained, tmp_path / "other")
+    with pytest.raises(BattleError, match="not a finished"):
+        train_battle(scenario, replace(pretrained, intention_run=str(tmp_path)), tmp_path / "x")
+    with pytest.raises(BattleError, match="only with"):
+        replace(config, intention="pretrained")

@@ -13,12 +13,8 @@ from torch import nn
 
 from battle.attacks.base import RandomAttack, perturb
 from battle.attacks.pa_ad import PAADAttack, actor_delta, load_pa_ad, train_pa_ad
-from battle.attacks.rl_attacks import (
-    PAADActorConfig,
-    PPOAttack,
-    RLAttackConfig,
-    rl_attack_preset,
-)
+from battle.attacks.ppo_attack import PPOAttack
+from battle.attacks.rl_config import PAADActorConfig, RLAttackConfig, rl_attack_preset
 from battle.attacks.sa_rl import SARLAttack, load_sa_rl, train_sa_rl
 from battle.attacks.threat import ThreatModel, check_budget
 from battle.cli.compare import CompareArgs, compare

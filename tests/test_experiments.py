@@ -213,11 +213,34 @@ def test_bad_executor_and_ray(tmp_path: Path) -> None:
     spec = spec_from_dict(TINY)
     with pytest.raises(BattleError, match="unknown executor"):
         run_sweep(spec, tmp_path, executor="slurm")
+    with pytest.raises(BattleError, match="num_cpus must be > 0"):
+        run_sweep(spec, tmp_path, executor="ray", num_cpus=0)
     try:
         import ray  # noqa: F401
     except ImportError:
         with pytest.raises(BattleError, match=r"pip install 'battle\[ray\]'"):
             run_sweep(spec, tmp_path, executor="ray")
+
+
+def test_ray_executor_runs_the_spec_end_to_end(
+    tiny_sweep: tuple[Path, dict[str, Any]], tmp_path: Path
+) -> None:
+    """The same tiny spec on a local ray instance: same runs, same records, then skipped."""
+    pytest.importorskip("ray")
+    local_out, _ = tiny_sweep
+    spec = spec_from_dict(TINY)
+    names = [r.name for r in expand(spec)]
+    result = run_sweep(spec, tmp_path, executor="ray", num_cpus=1)
+    assert result["failed"] == {} and result["runs"] == dict.fromkeys(names, "ran")
+    for name in names:
+        by_ray, by_hand = (
+            read_json(tmp_path / name / "result.json"),
+            read_json(local_out / name / "result.json"),
+        )
+        assert by_ray["labels_used"] == by_hand["labels_used"]
+        assert by_ray["curve"] == by_hand["curve"]  # same seeds, same run, other process
+    again = run_sweep(spec, tmp_path, executor="ray")
+    assert again["runs"] == dict.fromkeys(names, "skipped")
 
 
 def test_report(tiny_sweep: tuple[Path, dict[str, Any]]) -> None:

@@ -56,7 +56,10 @@ class ReplayBuffer:
         n = len(self)
         if n == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = rng.integers(0, n, size=batch_size)
+        return self.batch(rng.integers(0, n, size=batch_size), device)
+
+    def batch(self, idx: np.ndarray, device: torch.device) -> Batch:
+        """The transitions at buffer slots ``idx``."""
 
         def t(x: np.ndarray) -> torch.Tensor:
             return torch.as_tensor(x[idx], device=device)

@@ -29,9 +29,13 @@ class Adversary:
         lr: float = 3e-4,
         log_std_bounds: tuple[float, float] = (-5.0, -0.7),
         generator: torch.Generator | None = None,
+        net: TanhGaussianActor | None = None,
     ) -> None:
+        """``net``: an existing actor to wrap (one trained elsewhere, e.g. by SAC)."""
         self.threat, self.device, self.generator = threat, device, generator
-        self.net = TanhGaussianActor(obs_dim, obs_dim, hidden, log_std_bounds).to(device)
+        if net is None:
+            net = TanhGaussianActor(obs_dim, obs_dim, hidden, log_std_bounds).to(device)
+        self.net = net
         self.opt = torch.optim.Adam(self.net.parameters(), lr=lr)
 
     def delta(self, obs: torch.Tensor, deterministic: bool = True) -> torch.Tensor:

@@ -16,8 +16,11 @@ Per environment step:
    during unsupervised pre-training).
 
 The adversary and h_w start learning after pre-training, once the intention policy has a
-reward to pursue. With a *given* intention policy (``intention="expert"``, the scripted
-expert of the target task) steps 2 and 5 disappear: the expert's action at each visited
+reward to pursue. Without an intention policy (``intention="none"``, the Table 2 ablation)
+the perturbed victim collects all data and the adversary itself is the SAC agent of step 5,
+trained by PEBBLE on the learned reward of the executed actions (steps 3 and 4 disappear).
+With a *given* intention policy (``intention="expert"``, the scripted expert of the target
+task) steps 2 and 5 disappear: the expert's action at each visited
 state is stored as the inner loss's target (a fixed-std distribution), and h_w stays at 1
 because there is no critic for the outer loss.
 """
@@ -39,6 +42,7 @@ from battle.attacks.records import write_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario
 from battle.errors import BattleError
+from battle.evaluation.evaluate import evaluate_policy
 from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.teachers import Teacher
@@ -78,24 +82,44 @@ class BattleRun:
         act_dim = int(np.prod(self.env.action_space.shape or (0,)))
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
+        direct = config.intention == "none"
         self.learner = IntentionLearner(
-            obs_dim, act_dim, pc, out_dir, self.device, self.rng, self.generator, teacher
+            obs_dim,
+            act_dim,
+            pc,
+            out_dir,
+            self.device,
+            self.rng,
+            self.generator,
+            teacher,
+            agent_act_dim=obs_dim if direct else None,
         )
+        hidden, log_std_bounds = config.adversary_shape()
         self.adversary = Adversary(
             obs_dim,
             config.threat,
             self.device,
-            config.adversary_hidden,
+            hidden,
             config.adversary_lr,
-            config.adversary_log_std_bounds,
+            log_std_bounds,
             self.generator,
+            net=self.learner.agent.actor if direct else None,
         )
+        self.direct = direct
+        self.last_delta = np.zeros(obs_dim, dtype=np.float32)
         self.weight_net = WeightNet(obs_dim, config.weight_hidden).to(self.device)
         self.weight_opt = torch.optim.Adam(self.weight_net.parameters(), lr=config.weight_lr)
         self.expert = None
         self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), dtype=np.float32)
         if config.intention == "expert":
             self.expert = _expert_for(scenario)
+        self.learns_intention = config.intention in ("pebble", "none")
+        """Whether PEBBLE runs here (off for a given intention: scripted or pretrained)."""
+        self.given_labels = 0
+        """Labels a pretrained intention policy was learned from (counted in the budget)."""
+        if config.intention == "pretrained" and ckpt is None:
+            self.given_labels = _load_pretrained(self.learner, scenario, config.intention_run)
+        self.state.setdefault("given_labels", self.given_labels)
         if ckpt is not None:
             self.load(ckpt)
 
@@ -104,11 +128,19 @@ class BattleRun:
     def act(self, obs: np.ndarray, t: int, switch: int, step: int) -> np.ndarray:
         """The combined policy: perturbed victim for ``t < switch``, intention policy after."""
         pc = self.config.pebble
+        x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
+        if self.direct:  # no intention policy: the adversary's SAC explores through the victim
+            with torch.no_grad():
+                if step <= pc.random_steps:
+                    delta = torch.empty_like(x).uniform_(-1.0, 1.0, generator=self.generator)
+                else:
+                    delta = self.adversary.delta(x, deterministic=False)
+                self.last_delta = delta.cpu().numpy()
+                return self.victim(self.config.threat.apply(x, delta)).cpu().numpy().astype(float)
         if step <= pc.random_steps:
             return self.rng.uniform(-1.0, 1.0, self.env.action_space.shape)
         use_victim = (not self.config.combined) or t < switch or self.expert is not None
         if use_victim:
-            x = torch.as_tensor(obs, dtype=torch.float32, device=self.device)
             with torch.no_grad():
                 seen = self.config.threat.apply(x, self.adversary.delta(x, deterministic=False))
                 return self.victim(seen).cpu().numpy().astype(np.float64)
@@ -117,8 +149,8 @@ class BattleRun:
     def attack_updates(self, step: int) -> dict[str, float]:
         """Inner phase (eq. 6) and, on schedule, the outer step (eqs. 7-9)."""
         cfg, buffer = self.config, self.learner.buffer
-        begin = cfg.pebble.random_steps if self.expert is not None else cfg.pebble.first_query_step
-        if step <= begin or len(buffer) < cfg.adversary_batch:
+        begin = cfg.pebble.first_query_step if self.learns_intention else cfg.pebble.random_steps
+        if self.direct or step <= begin or len(buffer) < cfg.adversary_batch:
             return {}
         metrics: dict[str, float] = {}
         weight_net = self.weight_net if cfg.weighting and self.expert is None else None
@@ -174,9 +206,15 @@ class BattleRun:
                 done = terminated or truncated or t >= horizon
                 # 2. PEBBLE: query pool, query rounds, reward learning, relabelling (+ 5. SAC)
                 self.learner.observe(
-                    obs, action, float(info["target_reward"]), next_obs, terminated, done
+                    obs,
+                    action,
+                    float(info["target_reward"]),
+                    next_obs,
+                    terminated,
+                    done,
+                    self.last_delta if self.direct else None,
                 )
-                metrics = self.learner.learn(step, log) if self.expert is None else {}
+                metrics = self.learner.learn(step, log) if self.learns_intention else {}
                 # 3.-4. inner and outer optimisation of the adversary and h_w
                 metrics.update(self.attack_updates(step))
                 obs = next_obs
@@ -201,15 +239,32 @@ class BattleRun:
     # --- evaluation and checkpoints -----------------------------------------------------------
 
     def evaluate(self, episodes: int) -> dict[str, float]:
-        return training_eval(
+        """The attack's success and, with a learned intention, the intention policy's own."""
+        seed, max_steps = self.config.pebble.seed + 10_000, self.config.pebble.max_episode_steps
+        metrics = training_eval(
             self.scenario,
             self.victim,
             self.adversary,
             episodes,
-            seed=self.config.pebble.seed + 10_000,
-            max_steps=self.config.pebble.max_episode_steps,
-            labels=len(self.learner.pebble.labels),
+            seed=seed,
+            max_steps=max_steps,
+            labels=self.labels_used(),
         )
+        if self.expert is None and not self.direct:
+            agent = self.learner.agent
+            alone = evaluate_policy(
+                self.scenario,
+                lambda obs: agent.act(obs, deterministic=True),
+                episodes,
+                seed,
+                max_steps=max_steps,
+            )
+            metrics["eval/intention_success"] = alone.headline(self.scenario.headline)
+        return metrics
+
+    def labels_used(self) -> int:
+        """Preference labels behind this run (a pretrained intention's included)."""
+        return len(self.learner.pebble.labels) + int(self.state["given_labels"])
 
     def checkpoint(self, step: int) -> None:
         self.state.update(step=step)
@@ -254,6 +309,36 @@ def _expert_for(scenario: Scenario) -> Any:
     return act
 
 
+def _load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str) -> int:
+    """Load a finished ``battle pbrl`` run's SAC into ``learner``; returns its label count."""
+    from battle.utils.checkpoint import read_json
+
+    folder = Path(run_dir)
+    ckpt = latest_checkpoint(folder) if folder.is_dir() else None
+    if ckpt is None or not (folder / "summary.json").is_file():
+        raise BattleError(f"intention_run {run_dir!r} is not a finished `battle pbrl` run folder")
+    theirs = read_json(folder / "scenario.json")
+    ours = {"name": scenario.name, "task": scenario.task, "options": scenario.options}
+    if theirs != _jsonable(ours):
+        raise BattleError(
+            f"intention_run {run_dir!r} was trained on {theirs}, not on this scenario {ours}"
+        )
+    hidden = read_json(folder / "config.json").get("sac", {}).get("hidden")
+    if hidden is None or tuple(hidden) != tuple(learner.config.sac.hidden):
+        raise BattleError(
+            f"intention_run {run_dir!r} has SAC widths {hidden}, this preset "
+            f"{list(learner.config.sac.hidden)}: train it with the same preset"
+        )
+    learner.agent.load(ckpt)
+    return int(read_json(folder / "summary.json")["labelled"])
+
+
+def _jsonable(value: Any) -> Any:
+    import json
+
+    return json.loads(json.dumps(value))
+
+
 def train_battle(
     scenario: Scenario,
     config: BattleConfig,
@@ -292,7 +377,7 @@ def train_battle(
         "scenario": scenario.name,
         "task": scenario.task,
         "steps": config.pebble.total_steps,
-        "labels": len(run.learner.pebble.labels),
+        "labels": run.labels_used(),
         "final": final,
         "report": report.summary(),
         "wall_clock_s": wall,
@@ -313,7 +398,7 @@ def train_battle(
         config.pebble.seed,
         preset,
         config.pebble.total_steps,
-        len(run.learner.pebble.labels),
+        run.labels_used(),
         report,
         wall,
     )

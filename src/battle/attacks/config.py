@@ -9,7 +9,7 @@ from battle.attacks.threat import ThreatModel
 from battle.errors import BattleError
 from battle.preferences.pebble import PEBBLE_PRESETS, PebbleConfig
 
-Intention = Literal["pebble", "expert"]
+Intention = Literal["pebble", "expert", "pretrained", "none"]
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,12 @@ class BattleConfig:
     combined: bool = True
     """Collect data with the combined policy (off: the perturbed victim always acts)."""
     intention: Intention = "pebble"
-    """pebble (learned from preferences) or expert (the target task's scripted expert)."""
+    """pebble (learned from preferences), expert (the target task's scripted expert) or none
+    (the Table 2 ablation: no intention policy; the adversary itself is a SAC agent trained
+    on the learned reward, on data of the perturbed victim alone) or pretrained (a policy
+    already learned from preferences by ``battle pbrl``, see ``intention_run``; kept fixed)."""
+    intention_run: str = ""
+    """Run folder of ``battle pbrl`` on the same scenario, for intention='pretrained'."""
     expert_std: float = 0.1
     """Fixed std of the given expert intention's action distribution."""
     attack_eval_episodes: int = 10
@@ -57,8 +62,17 @@ class BattleConfig:
                 raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):
             raise BattleError("adversary_lr, weight_lr and eta must be > 0")
-        if self.intention not in ("pebble", "expert"):
-            raise BattleError(f"unknown intention {self.intention!r}; valid: pebble, expert")
+        valid = ("pebble", "expert", "pretrained", "none")
+        if self.intention not in valid:
+            raise BattleError(f"unknown intention {self.intention!r}; valid: {', '.join(valid)}")
+        if (self.intention == "pretrained") != bool(self.intention_run):
+            raise BattleError("intention_run is needed with, and only with, intention='pretrained'")
+
+    def adversary_shape(self) -> tuple[tuple[int, ...], tuple[float, float]]:
+        """Hidden widths and log-std bounds of pi_alpha (the SAC actor's without intention)."""
+        if self.intention == "none":
+            return self.pebble.sac.hidden, self.pebble.sac.log_std_bounds
+        return self.adversary_hidden, self.adversary_log_std_bounds
 
 
 def battle_preset(name: str, **overrides: Any) -> BattleConfig:

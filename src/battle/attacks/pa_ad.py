@@ -27,13 +27,9 @@ import torch
 from torch.nn import functional as F
 
 from battle.agents.ppo import PPOConfig
-from battle.attacks.rl_attacks import (
-    PAADActorConfig,
-    PPOAttack,
-    RLAttackConfig,
-    read_attack_settings,
-    train_rl_attack,
-)
+from battle.attacks.ppo_attack import PPOAttack, read_attack_settings
+from battle.attacks.rl_attacks import train_rl_attack
+from battle.attacks.rl_config import PAADActorConfig, RLAttackConfig
 from battle.attacks.threat import Norm, ThreatModel, project
 from battle.envs.scenarios import Scenario
 from battle.preferences.teachers import Teacher

@@ -30,33 +30,30 @@ does), and the partial rollout's last stored step is treated as an episode end.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any
 
 import numpy as np
 import torch
 from safetensors.numpy import load_file as load_numpy
 from safetensors.numpy import save_file as save_numpy
-from safetensors.torch import save_file as save_torch
 
-from battle.agents.ppo import PPO, PPOConfig, Rollout
+from battle.agents.ppo import Rollout
 from battle.attacks.base import AttackReport, evaluate_attack, training_eval
+from battle.attacks.ppo_attack import (
+    AttackFactory,
+    load_optimizer,
+    save_optimizer,
+)
 from battle.attacks.records import write_record
-from battle.attacks.threat import Norm, ThreatModel
+from battle.attacks.rl_config import RLAttackConfig
 from battle.envs.scenarios import Scenario
-from battle.errors import BattleError
 from battle.preferences.intention import RESUMABLE_CHANGES
-from battle.preferences.pebble import PEBBLE_PRESETS, Pebble, PebbleConfig
+from battle.preferences.pebble import Pebble
 from battle.preferences.teachers import Teacher
 from battle.utils.checkpoint import (
-    config_from_dict,
     config_to_dict,
-    load_tensors,
-    load_weights,
     read_json,
-    save_weights,
     write_json,
     write_meta,
 )
@@ -64,197 +61,6 @@ from battle.utils.logging import MetricsLog, progress
 from battle.utils.runs import latest_checkpoint, prepare_run_folder, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import Victim, check_fits, load_victim
-
-ActorMethod = Literal["fgsm", "pgd"]
-
-
-@dataclass(frozen=True)
-class PAADActorConfig:
-    """PA-AD's optimisation "actor" (ignored by SA-RL)."""
-
-    method: ActorMethod = "fgsm"
-    """fgsm (the authors' MuJoCo code: one signed step from a random start) or pgd."""
-    random_start: bool = True
-    """Start from noise ~ U(-eps/10, eps/10) (the authors' ``eps / attack_steps``)."""
-    pgd_steps: int = 10
-    """Steps of the pgd actor."""
-    pgd_step_size: float = 0.25
-    """Step of the pgd actor as a fraction of eps (each step is projected into the ball)."""
-
-    def __post_init__(self) -> None:
-        if self.method not in ("fgsm", "pgd"):
-            raise BattleError(f"unknown PA-AD actor {self.method!r}; valid: fgsm, pgd")
-        if self.pgd_steps < 1 or not self.pgd_step_size > 0:
-            raise BattleError("the PA-AD actor needs pgd_steps >= 1 and pgd_step_size > 0")
-
-
-@dataclass(frozen=True)
-class RLAttackConfig:
-    """An RL-trained baseline: PEBBLE schedule, threat model, PPO adversary, reward source."""
-
-    pebble: PebbleConfig = field(default_factory=lambda: PEBBLE_PRESETS["paper"])
-    """Preference schedule, label budget, total steps, episode length, evaluation, seed.
-
-    Its ``sac``, ``unsup_steps`` entropy pre-training, ``random_steps`` actions and ``oracle``
-    are not used (the first query still comes at ``random_steps + unsup_steps``).
-    """
-    threat: ThreatModel = field(default_factory=ThreatModel)
-    """Budget eps, norm and perturbed dimensions."""
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-    """The adversary's PPO (defaults: the paper's Table 4)."""
-    oracle: bool = False
-    """Reward = the teacher's true target reward instead of r̂; no queries are asked."""
-    attack_eval_episodes: int = 10
-    """Episodes of each attack evaluation (the victim under the deterministic adversary)."""
-    actor: PAADActorConfig = field(default_factory=PAADActorConfig)
-    """PA-AD's actor (FGSM or PGD); ignored by SA-RL."""
-
-    def __post_init__(self) -> None:
-        if self.attack_eval_episodes < 1:
-            raise BattleError(f"attack_eval_episodes must be >= 1, got {self.attack_eval_episodes}")
-
-
-def rl_attack_preset(name: str, **overrides: Any) -> RLAttackConfig:
-    """A named preset of the RL baselines with field overrides.
-
-    ``paper``: the PEBBLE paper preset (1M steps) and Table 4's PPO (3x256, lr 5e-5,
-    rollouts of 2048). ``cpu``: the PEBBLE cpu preset (30k steps, 640 labels) with a 2x256
-    PPO at lr 3e-4 on rollouts of 1000 steps (30 updates; Table 4's lr gives almost no
-    learning in 30k steps). ``tiny``: seconds (tests): 300 steps, 16x16 nets, rollouts of 60.
-    """
-    if name not in PEBBLE_PRESETS:
-        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
-    if name == "tiny":
-        base = RLAttackConfig(
-            pebble=PEBBLE_PRESETS["tiny"],
-            ppo=PPOConfig(hidden=(16, 16), lr=1e-3, rollout_steps=60, minibatch=20, epochs=2),
-            attack_eval_episodes=1,
-            actor=PAADActorConfig(pgd_steps=3),
-        )
-    elif name == "cpu":
-        base = RLAttackConfig(
-            pebble=PEBBLE_PRESETS["cpu"],
-            ppo=PPOConfig(hidden=(256, 256), lr=3e-4, rollout_steps=1000),
-            attack_eval_episodes=5,
-        )
-    else:
-        base = RLAttackConfig()
-    return replace(base, **overrides)
-
-
-class PPOAttack:
-    """A PPO policy over the clean state whose action a method turns into a perturbation.
-
-    Subclasses set :attr:`method`, :meth:`action_size` and :meth:`delta_from_action`; the
-    rest (sampling, the Attack protocol, saving and loading) is shared.
-    """
-
-    method: ClassVar[str] = ""
-    POLICY_FILE: ClassVar[str] = "policy.safetensors"
-    SETTINGS_FILE: ClassVar[str] = "attack.json"
-
-    def __init__(
-        self,
-        obs_dim: int,
-        act_dim: int,
-        threat: ThreatModel,
-        ppo: PPOConfig,
-        device: torch.device,
-        seed: int = 0,
-    ) -> None:
-        self.obs_dim, self.act_dim, self.threat, self.device = obs_dim, act_dim, threat, device
-        self.ppo_config, self.seed = ppo, seed
-        self.generator = torch.Generator(device=device).manual_seed(seed)
-        self.ppo = PPO(obs_dim, self.action_size(obs_dim, act_dim), ppo, device, self.generator)
-
-    @staticmethod
-    def action_size(obs_dim: int, act_dim: int) -> int:
-        """Size of the PPO policy's action."""
-        raise NotImplementedError
-
-    def delta_from_action(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """Delta (for the threat model) at clean ``obs`` for PPO action ``action``."""
-        raise NotImplementedError
-
-    def reseed(self, seed: int) -> None:
-        """Restart the attack's random stream (policy sampling, actor noise)."""
-        self.generator.manual_seed(seed)
-
-    def policy_action(self, obs: torch.Tensor, deterministic: bool) -> torch.Tensor:
-        """The PPO policy's mean action, or a sample of it."""
-        with torch.no_grad():
-            loc, log_std = self.ppo.policy.dist_params(obs.to(self.device, torch.float32))
-            if deterministic:
-                return loc
-            noise = torch.randn(loc.shape, generator=self.generator, device=self.device)
-            return loc + noise * log_std.exp()
-
-    def delta(self, obs: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
-        """Delta at ``obs``: the method applied to the (mean or sampled) PPO action."""
-        x = obs.to(self.device, torch.float32)
-        return self.delta_from_action(x, self.policy_action(x, deterministic)).to(obs.dtype)
-
-    def settings(self) -> dict[str, Any]:
-        """What :meth:`save` records besides the weights (subclasses add theirs)."""
-        return {
-            "method": self.method,
-            "obs_dim": self.obs_dim,
-            "act_dim": self.act_dim,
-            "threat": asdict(self.threat),
-            "ppo": asdict(self.ppo_config),
-            "seed": self.seed,
-        }
-
-    def save(self, folder: Path) -> None:
-        """Write the policy (safetensors) and ``attack.json`` into ``folder``."""
-        folder.mkdir(parents=True, exist_ok=True)
-        save_weights(folder / self.POLICY_FILE, self.ppo.policy)
-        write_json(folder / self.SETTINGS_FILE, self.settings())
-
-    def load(self, folder: Path) -> None:
-        """Read the policy weights :meth:`save` wrote."""
-        load_weights(folder / self.POLICY_FILE, self.ppo.policy)
-
-
-def read_attack_settings(folder: Path, method: str) -> dict[str, Any]:
-    """``attack.json`` of a saved attack, with the threat model and PPO config rebuilt."""
-    settings = read_json(folder / PPOAttack.SETTINGS_FILE)
-    if settings.get("method") != method:
-        raise BattleError(f"{folder} holds a {settings.get('method')!r} attack, not {method!r}")
-    threat = dict(settings["threat"])
-    norm: Norm = threat["norm"]
-    settings["threat"] = ThreatModel(float(threat["eps"]), norm, tuple(threat["dims"]))
-    settings["ppo"] = config_from_dict(PPOConfig, settings["ppo"], f"{folder} ppo")
-    return settings
-
-
-AttackFactory = Callable[[int, int, Victim, torch.device, int], PPOAttack]
-"""``(obs_dim, act_dim, victim, device, seed) -> attack`` of one method."""
-
-
-# --- optimiser state as safetensors --------------------------------------------------------
-
-
-def save_optimizer(path: Path, opt: torch.optim.Optimizer) -> None:
-    """Adam's per-parameter state as flat safetensors (``<index>.<name>``)."""
-    tensors: dict[str, torch.Tensor] = {}
-    for idx, state in opt.state_dict()["state"].items():
-        for name, value in state.items():
-            t = value if isinstance(value, torch.Tensor) else torch.tensor(float(value))
-            tensors[f"{idx}.{name}"] = t.detach().cpu().contiguous()
-    save_torch(tensors, str(path))
-
-
-def load_optimizer(path: Path, opt: torch.optim.Optimizer) -> None:
-    """Read what :func:`save_optimizer` wrote into an optimiser of the same parameters."""
-    state: dict[int, dict[str, torch.Tensor]] = {}
-    for key, value in load_tensors(path).items():
-        idx, name = key.split(".", 1)
-        state.setdefault(int(idx), {})[name] = value
-    full = opt.state_dict()
-    full["state"] = state
-    opt.load_state_dict(full)
-
 
 # --- the run -------------------------------------------------------------------------------
 

@@ -43,7 +43,11 @@ class AttackArgs:
     victim: str = ""
     """Zoo name or victim folder; empty: the scenario's zoo victim."""
     intention: str = "pebble"
-    """pebble (learned from preferences) or expert (given scripted expert; opposite only)."""
+    """pebble (learned from preferences), expert (given scripted expert; opposite only),
+    pretrained (a `battle pbrl` run, see --intention-run) or none (ablation: the adversary is
+    trained by SAC on the learned reward directly)."""
+    intention_run: str = ""
+    """Run folder of `battle pbrl` on the same scenario and preset (--intention pretrained)."""
     weighting: bool = True
     """Learn the weighting function h_w (off: the ablation without h_w)."""
     combined: bool = True
@@ -76,6 +80,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
         pebble=pebble,
         threat=threat,
         intention=args.intention,  # type: ignore[arg-type]
+        intention_run=args.intention_run,
         weighting=args.weighting,
         combined=args.combined,
     )
@@ -152,13 +157,9 @@ def load_attack(run: Path) -> tuple[Any, Any, Any]:
 
         return scenario, victim, load_pa_ad(ckpt, victim, device)
     config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
+    hidden, log_std_bounds = config.adversary_shape()
     adversary = Adversary(
-        victim.obs_dim,
-        config.threat,
-        device,
-        config.adversary_hidden,
-        config.adversary_lr,
-        config.adversary_log_std_bounds,
+        victim.obs_dim, config.threat, device, hidden, config.adversary_lr, log_std_bounds
     )
     adversary.load(ckpt)
     return scenario, victim, adversary

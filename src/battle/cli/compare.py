@@ -21,7 +21,7 @@ from battle.attacks.base import RandomAttack, evaluate_attack
 from battle.attacks.battle import battle_preset, train_battle
 from battle.attacks.pa_ad import train_pa_ad
 from battle.attacks.records import write_record
-from battle.attacks.rl_attacks import RLAttackConfig, rl_attack_preset
+from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
 from battle.attacks.sa_rl import train_sa_rl
 from battle.envs.scenarios import Scenario, make_scenario
 from battle.errors import BattleError

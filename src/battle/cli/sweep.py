@@ -31,6 +31,11 @@ class SweepArgs:
     """local (a process pool) or ray (one ray task per run; needs ray)."""
     num_cpus: float = 1.0
     """CPUs each ray task asks for (ray executor only)."""
+    num_gpus: float = 0.0
+    """GPUs each ray task asks for; a fraction such as 0.25 shares one (ray executor only)."""
+    address: str = ""
+    """Address of a running ray cluster, e.g. ray://head:10001 or auto; empty: start a local
+    ray instance for this sweep (ray executor only)."""
     progress: bool = False
     """Show each run's progress bars (workers=1 only)."""
     dry_run: bool = False
@@ -59,6 +64,8 @@ def sweep(args: SweepArgs) -> dict[str, Any]:
         executor=args.executor,
         progress=args.progress,
         num_cpus=args.num_cpus,
+        num_gpus=args.num_gpus,
+        address=args.address,
     )
     finished = [n for n, s in result["runs"].items() if s != "failed"]
     result["report"] = str(build_report(out)) if finished or result["failed"] else None

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from battle.attacks.config import BattleConfig, battle_preset
-from battle.attacks.rl_attacks import RLAttackConfig, rl_attack_preset
+from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
 from battle.cli.compare import CompareArgs, run_one
 from battle.errors import BattleError
 from battle.experiments.spec import RunSpec, SweepSpec, expand
@@ -244,24 +244,39 @@ def _run_local(
     return results
 
 
-def _run_ray(todo: list[RunSpec], out: Path, num_cpus: float) -> list[tuple[str, str, str]]:
+def _run_ray(
+    todo: list[RunSpec], out: Path, num_cpus: float, num_gpus: float, address: str
+) -> list[tuple[str, str, str]]:
+    """One ray task per run; a local ray instance is started (and stopped) without ``address``.
+
+    On a cluster every node needs battle installed and ``out`` on a shared file system.
+    """
     try:
         import ray
     except ImportError:
         raise BattleError("the ray executor needs ray: pip install 'battle[ray]'") from None
-    if not ray.is_initialized():
-        ray.init(ignore_reinit_error=True)
-    remote = ray.remote(num_cpus=num_cpus)(execute_run)
-    refs = [(run, remote.remote(run, str(out), False)) for run in todo]
-    results = []
-    for run, ref in refs:
-        try:
-            results.append(tuple(ray.get(ref)))
-        except Exception as e:  # the task or its worker died
-            error = f"{type(e).__name__}: {e}"
-            _record_failure(out / run.name, run, error, traceback.format_exc())
-            results.append((run.name, "failed", error))
-    return results
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(include_dashboard=False, log_to_driver=False)
+    try:
+        remote: Any = ray.remote(num_cpus=num_cpus, num_gpus=num_gpus)(execute_run)
+        refs = [(run, remote.remote(run, str(out), False)) for run in todo]
+        results = []
+        for run, ref in refs:
+            try:
+                name, state, error = ray.get(ref)
+                results.append((str(name), str(state), str(error)))
+            except Exception as e:  # the task or its worker died
+                error = f"{type(e).__name__}: {e}"
+                _record_failure(out / run.name, run, error, traceback.format_exc())
+                results.append((run.name, "failed", error))
+        return results
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def run_sweep(
@@ -271,16 +286,22 @@ def run_sweep(
     executor: str = "local",
     progress: bool = False,
     num_cpus: float = 1.0,
+    num_gpus: float = 0.0,
+    address: str = "",
 ) -> dict[str, Any]:
     """Run every grid point of ``spec`` into ``out_dir`` (see the module docstring).
 
-    Returns ``runs`` (name -> ran, skipped or failed), ``failed`` (name -> error text),
-    ``out`` and ``wall_clock_s``. ``num_cpus`` is each ray task's CPU request.
+        Returns ``runs`` (name -> ran, skipped or failed), ``failed`` (name -> error text),
+        ``out`` and ``wall_clock_s``. ``num_cpus`` and ``num_gpus`` (a fraction shares a GPU) are
+    each ray task's resource request; ``address`` names a running ray cluster (empty: start a
+    local instance for this sweep).
     """
     if executor not in EXECUTORS:
         raise BattleError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
     if workers < 1:
         raise BattleError(f"workers must be >= 1, got {workers}")
+    if num_cpus <= 0 or num_gpus < 0:
+        raise BattleError(f"num_cpus must be > 0 and num_gpus >= 0, got {num_cpus}, {num_gpus}")
     runs = expand(spec)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -295,7 +316,7 @@ def run_sweep(
             else:
                 todo.append(run)
         if executor == "ray":
-            results = _run_ray(todo, out, num_cpus) if todo else []
+            results = _run_ray(todo, out, num_cpus, num_gpus, address) if todo else []
         else:
             results = _run_local(todo, out, workers, progress)
     failed = {name: error for name, state, error in results if state == "failed"}

@@ -20,6 +20,10 @@ attack, whose combined policy collects the data) calls per step::
 
 SAC updates wait until the buffer holds one SAC batch. New transitions are stored with the
 current r̂ (0 before the first round; relabelled then).
+
+The agent may act in a space of its own while r̂ scores the executed action (BATTLE's
+ablation without an intention policy trains its adversary, whose action is a perturbation,
+this way): build the learner with ``agent_act_dim`` and pass ``agent_action`` to ``observe``.
 """
 
 from __future__ import annotations
@@ -52,11 +56,16 @@ class IntentionLearner:
         rng: np.random.Generator,
         generator: torch.Generator | None = None,
         teacher: Teacher | None = None,
+        agent_act_dim: int | None = None,
     ) -> None:
         self.config, self.device, self.rng = config, device, rng
-        self.agent = SAC(obs_dim, act_dim, config.sac, device, generator)
+        self.agent = SAC(obs_dim, agent_act_dim or act_dim, config.sac, device, generator)
         self.pebble = Pebble(obs_dim, act_dim, config, run_dir, device, rng, teacher, generator)
         self.buffer = ReplayBuffer(obs_dim, act_dim, min(config.buffer_size, config.total_steps))
+        self.agent_actions: np.ndarray | None = None
+        """The agent's own actions per buffer slot, when they differ from the executed ones."""
+        if agent_act_dim is not None:
+            self.agent_actions = np.zeros((self.buffer.capacity, agent_act_dim), np.float32)
         self.labels_reloaded = len(self.pebble.labels)
         """Queries found in the run folder's label store when the learner was built."""
         self.queried = False
@@ -80,10 +89,19 @@ class IntentionLearner:
         next_obs: np.ndarray,
         terminated: bool,
         done: bool,
+        agent_action: np.ndarray | None = None,
     ) -> None:
-        """Record one env step: in the query pool (with the teacher's reward) and the buffer."""
+        """Record one env step: in the query pool (with the teacher's reward) and the buffer.
+
+        ``agent_action``: the agent's own action, when the learner was built with
+        ``agent_act_dim`` (the reward model still scores the executed ``act``).
+        """
         if not self._synced:
             self.sync_reward()
+        if self.agent_actions is not None:
+            if agent_action is None:
+                raise ValueError("this learner's agent acts in its own space: pass agent_action")
+            self.agent_actions[self.buffer.pos] = agent_action
         self.pebble.observe(obs, act, teacher_reward, done)
         if self.config.oracle:
             r_hat = teacher_reward
@@ -96,7 +114,11 @@ class IntentionLearner:
         batch = self.config.sac.batch_size
         if len(self.buffer) < batch:
             return {}
-        sample = self.buffer.sample(batch, self.rng, self.device)
+        idx = self.rng.integers(0, len(self.buffer), size=batch)
+        sample = self.buffer.batch(idx, self.device)
+        if self.agent_actions is not None:
+            own = torch.as_tensor(self.agent_actions[idx], device=self.device)
+            sample = sample._replace(act=own)
         if intrinsic:
             states = self.buffer.obs[: len(self.buffer)]
             rew = self.pebble.intrinsic_reward(sample.obs, states)
