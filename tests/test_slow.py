@@ -23,7 +23,7 @@ def test_adversary_learns_the_given_expert_intention(tmp_path: Path) -> None:
     )
     scenario = make_scenario("opposite", "drawer-open")
     train_battle(scenario, config, tmp_path / "run")
-    from battle.cli.attack import load_attack
+    from battle.attacks.saved import load_attack
 
     scenario, victim, adversary = load_attack(tmp_path / "run")
     report = evaluate_attack(scenario, victim, adversary, episodes=10, seed=30_000)

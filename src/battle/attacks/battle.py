@@ -52,6 +52,9 @@ from battle.utils.runs import latest_checkpoint, prepare_run_folder, save_checkp
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import ActionDistribution, Victim, check_fits, load_victim
 
+SNAPSHOTS = "snapshots"
+"""Run-folder subfolder with the adversary at every evaluation (the Figure 7 analysis)."""
+
 
 class BattleRun:
     """One (possibly resumed) BATTLE run: the state of Algorithm 1."""
@@ -226,6 +229,7 @@ class BattleRun:
                     log.write(step, **metrics)
                 if pc.eval_episodes and step % pc.eval_every == 0:
                     log.write(step, **self.evaluate(cfg.attack_eval_episodes))
+                    self.adversary.save(self.out_dir / SNAPSHOTS / f"step{step:08d}")
                 if step % pc.checkpoint_every == 0:
                     self.checkpoint(step)
                 bar.update(1)

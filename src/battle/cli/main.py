@@ -179,6 +179,13 @@ def _commands() -> list[tuple[str, str, type | None, Handler, tuple[str, ...]]]:
             ("sweep_dir",),
         ),
         (
+            "analyse",
+            sw.AnalyseArgs.__doc__ or "",
+            sw.AnalyseArgs,
+            _simple(sw.AnalyseArgs, sw.analyse, sw.format_analysis),
+            ("run",),
+        ),
+        (
             "demo",
             att.DemoArgs.__doc__ or "",
             att.DemoArgs,

@@ -98,3 +98,41 @@ def report(args: ReportArgs) -> dict[str, Any]:
 def format_report(r: dict[str, Any]) -> str:
     """The report's paths."""
     return f"report: {r['report']}\nhtml: {r['html']}"
+
+
+@dataclass(frozen=True)
+class AnalyseArgs:
+    """Figure 7 for one BATTLE run: h_w's weights of the trajectories of every adversary
+    snapshot (t-SNE by snapshot and success), a heat map of weights over gripper positions
+    and, with --compare, the states each run explored."""
+
+    run: str = ""
+    """A BATTLE run folder (with snapshots/, saved at each in-training evaluation)."""
+    compare: str = ""
+    """A second run folder (e.g. --intention none) for the exploration plot; empty: none."""
+    out: str = ""
+    """Folder of the plots and weighting.json; empty: <run>/analysis."""
+    episodes: int = 4
+    """Episodes rolled out per snapshot."""
+    seed: int = 0
+    """Seed of the rollouts and of t-SNE."""
+
+
+def analyse(args: AnalyseArgs) -> dict[str, Any]:
+    """Run :func:`battle.report.weighting.analyse_weighting` on ``args.run``."""
+    from battle.report.weighting import analyse_weighting
+
+    run = Path(args.run)
+    out = Path(args.out) if args.out else run / "analysis"
+    compare = Path(args.compare) if args.compare else None
+    return analyse_weighting(run, out, args.episodes, args.seed, compare)
+
+
+def format_analysis(r: dict[str, Any]) -> str:
+    """Mean weight and success per snapshot, then the plots' paths."""
+    lines = ["snapshot step  success  mean h_w"]
+    for row in r["snapshots"]:
+        lines.append(
+            f"{row['snapshot_step']:>13}  {100 * row['success']:6.0f}%  {row['mean_weight']:.3f}"
+        )
+    return "\n".join(lines + [f"plot: {p}" for p in r["plots"]])

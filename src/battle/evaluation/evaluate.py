@@ -56,8 +56,13 @@ def run_episodes(
     max_steps: int | None = None,
     show_progress: bool = False,
     desc: str = "eval",
+    observations: list[np.ndarray] | None = None,
 ) -> EvalResult:
-    """Run ``episodes`` episodes of ``policy``; the first reset uses ``seed``."""
+    """Run ``episodes`` episodes of ``policy``; the first reset uses ``seed``.
+
+    ``observations``: if given, each episode's visited states (``(T, obs_dim)``, the states
+    the policy acted on) are appended to it.
+    """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     rows: list[dict[str, Any]] = []
@@ -67,8 +72,9 @@ def run_episodes(
         obs, _ = env.reset(seed=seed if ep == 0 else None)
         any_ok, last_ok, first = False, False, None
         target_ret = env_ret = 0.0
-        t = 0
+        t, visited = 0, []
         while True:
+            visited.append(np.asarray(obs, dtype=np.float32))
             obs, reward, terminated, truncated, info = env.step(policy(obs))
             t += 1
             last_ok = bool(info.get("target_success", info.get("success", False)))
@@ -80,6 +86,8 @@ def run_episodes(
             if terminated or truncated or (max_steps is not None and t >= max_steps):
                 break
         rows.append({"any": any_ok, "last": last_ok, "first_success_step": first})
+        if observations is not None:
+            observations.append(np.stack(visited))
         target_returns.append(target_ret)
         env_returns.append(env_ret)
         bar.update(1)

@@ -12,7 +12,7 @@ from battle.errors import BattleError
 from battle.utils.logging import read_metrics
 
 
-def _pyplot() -> Any:
+def pyplot() -> Any:
     try:
         import matplotlib
 
@@ -30,7 +30,7 @@ def success_curve(
     rows = [r for r in read_metrics(run_dir / "metrics.jsonl") if r.get(key) is not None]
     if not rows:
         raise BattleError(f"{run_dir}/metrics.jsonl has no {key!r} rows to plot")
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.2))
     ax.plot(
         [r["step"] for r in rows],
@@ -57,7 +57,7 @@ def reward_traces(
     learned: Sequence[np.ndarray], true: Sequence[np.ndarray], out: Path, title: str
 ) -> Path:
     """Figure 9 style: learned and true reward over time for a few rollouts (min-max scaled)."""
-    plt = _pyplot()
+    plt = pyplot()
     n = len(learned)
     fig, axes = plt.subplots(n, 1, figsize=(6, 1.9 * n), sharex=True, squeeze=False)
 

@@ -1,0 +1,44 @@
+"""Any method's saved attack, rebuilt from its run folder (JSON and safetensors only)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from battle.attacks.adversary import Adversary
+from battle.attacks.config import BattleConfig
+from battle.envs.scenarios import make_scenario
+from battle.errors import BattleError
+from battle.utils.checkpoint import config_from_dict, read_json
+from battle.utils.runs import latest_checkpoint
+from battle.utils.seeding import resolve_device
+from battle.victims import load_victim
+
+
+def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, Any]:
+    """Scenario, victim and trained attack of any method's run folder (JSON + safetensors)."""
+    if not run.is_dir():
+        raise BattleError(f"run folder {run} does not exist")
+    scen = read_json(run / "scenario.json")
+    scenario = make_scenario(scen["name"], scen["task"], **scen.get("options", {}))
+    ckpt = checkpoint or latest_checkpoint(run)
+    if ckpt is None:
+        raise BattleError(f"{run} has no checkpoint yet")
+    device = resolve_device("cpu")
+    victim = load_victim(scenario.victim, device)
+    method = read_json(run / "meta.json").get("method", "battle")
+    if method == "sa-rl":
+        from battle.attacks.sa_rl import load_sa_rl
+
+        return scenario, victim, load_sa_rl(ckpt, device)
+    if method == "pa-ad":
+        from battle.attacks.pa_ad import load_pa_ad
+
+        return scenario, victim, load_pa_ad(ckpt, victim, device)
+    config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
+    hidden, log_std_bounds = config.adversary_shape()
+    adversary = Adversary(
+        victim.obs_dim, config.threat, device, hidden, config.adversary_lr, log_std_bounds
+    )
+    adversary.load(ckpt)
+    return scenario, victim, adversary
