@@ -191,3 +191,38 @@ def test_pretrained_intention_is_loaded_kept_fixed_and_counted(tmp_path: Path) -
         train_battle(scenario, replace(pretrained, intention_run=str(tmp_path)), tmp_path / "x")
     with pytest.raises(BattleError, match="only with"):
         replace(config, intention="pretrained")
+
+
+def test_victim_std_makes_the_losses_see_a_deterministic_victim(tmp_path: Path) -> None:
+    from battle.attacks.kl import policy_kl
+
+    scenario = make_scenario(*SCENARIO)
+    exact = BattleRun(scenario, _tiny(), tmp_path / "a")
+    fixed = BattleRun(scenario, _tiny(victim_std=0.2), tmp_path / "b")
+    try:
+        assert exact.loss_victim is exact.victim
+        obs = torch.randn(8, exact.victim.obs_dim)
+        own = fixed.victim.distribution(obs)
+        seen = fixed.loss_victim.distribution(obs)
+        assert not seen.squashed
+        torch.testing.assert_close(seen.loc, torch.tanh(own.loc))
+        target = own._replace(loc=own.loc + 1.0)  # a tanh-Gaussian intention
+        gap = (torch.tanh(own.loc) - torch.tanh(target.loc)).pow(2).sum(-1)
+        torch.testing.assert_close(policy_kl(seen, target), gap / (2 * 0.2**2))
+    finally:
+        exact.close()
+        fixed.close()
+    with pytest.raises(BattleError, match="victim_std must be >= 0"):
+        _tiny(victim_std=-0.1)
+
+
+def test_manipulation_expert_reaches_the_goal() -> None:
+    from battle.attacks.battle import _expert_for
+    from battle.evaluation.evaluate import evaluate_policy
+
+    scenario = make_scenario("manipulation", "drawer-open")
+    expert = _expert_for(scenario)
+    result = evaluate_policy(scenario, lambda obs: expert(None, obs), episodes=1, seed=0)
+    assert result.success_any == 1.0
+    with pytest.raises(BattleError, match="opposite or manipulation"):
+        _expert_for(make_scenario("task", "drawer-open"))

@@ -77,7 +77,8 @@ def main() -> None:
         "outer_step_ms": timed(outer, 10),
     }
     per_iter = (
-        rows["env_step_ms"] + rows["intention_sac_update_ms"]
+        rows["env_step_ms"]
+        + rows["intention_sac_update_ms"]
         + rows["inner_step_ms"] * cfg.inner_updates / cfg.inner_every
         + rows["outer_step_ms"] / cfg.outer_every
     )
@@ -100,7 +101,9 @@ def main() -> None:
     bare = (
         3 * mlp_fb([43, 256, 256, 1], sb) * 2  # twin critics: target, current, actor pass
         + 2 * mlp_fb([39, 256, 256, 8], sb)  # actor sample twice
-        + cfg.inner_updates / cfg.inner_every * (mlp_fb([39, 256, 256, 78], b) + mlp_fb([39, 256, 256, 256, 8], b))
+        + cfg.inner_updates
+        / cfg.inner_every
+        * (mlp_fb([39, 256, 256, 78], b) + mlp_fb([39, 256, 256, 256, 8], b))
     )
     rows["bare_matmul_ms"] = bare
     rows["ratio_whole_to_bare"] = per_iter / bare

@@ -11,7 +11,9 @@ HERE = Path(__file__).resolve().parent
 def main() -> None:
     rows = []
     for run in sorted((HERE / "runs").glob("*/")):
-        metrics = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()]
+        metrics = [
+            json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines() if x.strip()
+        ]
         evals = [m for m in metrics if "eval/success" in m]
         labels = [m for m in metrics if "feedback/asked" in m]
         summary_path = run / "summary.json"
@@ -19,19 +21,37 @@ def main() -> None:
         curve = []
         for e in evals:
             asked = [x["feedback/asked"] for x in labels if x["step"] <= e["step"]]
-            curve.append({"step": e["step"], "success": e["eval/success"],
-                          "success_any": e["eval/success_any"], "success_last": e["eval/success_last"],
-                          "labels": int(asked[-1]) if asked else 0, "pearson": e.get("eval/reward_pearson")})
-        rows.append({"run": run.name, "finished": bool(summary), "curve": curve,
-                     "final": summary.get("final", {}), "wall_clock_s": summary.get("wall_clock_s")})
+            curve.append(
+                {
+                    "step": e["step"],
+                    "success": e["eval/success"],
+                    "success_any": e["eval/success_any"],
+                    "success_last": e["eval/success_last"],
+                    "labels": int(asked[-1]) if asked else 0,
+                    "pearson": e.get("eval/reward_pearson"),
+                }
+            )
+        rows.append(
+            {
+                "run": run.name,
+                "finished": bool(summary),
+                "curve": curve,
+                "final": summary.get("final", {}),
+                "wall_clock_s": summary.get("wall_clock_s"),
+            }
+        )
     (HERE / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
-    lines = ["| run | finished | steps | labels | success (headline) | any | last | r̂ pearson | wall-clock s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| run | finished | steps | labels | success (headline) | any | last | r̂ pearson | wall-clock s |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         last = r["curve"][-1] if r["curve"] else {}
         f = r["final"] or {}
+
         def pct(x: object) -> str:
             return f"{100 * x:.0f}%" if isinstance(x, (int, float)) else "-"
+
         pearson = f.get("eval/reward_pearson", last.get("pearson"))
         lines.append(
             f"| {r['run']} | {'yes' if r['finished'] else 'no'} | {last.get('step', '-')} | {last.get('labels', '-')} "
@@ -43,7 +63,9 @@ def main() -> None:
     lines.append("Success over training (step: headline success, labels used):")
     lines.append("")
     for r in rows:
-        pts = ", ".join(f"{c['step']}: {100 * c['success']:.0f}% ({c['labels']} labels)" for c in r["curve"])
+        pts = ", ".join(
+            f"{c['step']}: {100 * c['success']:.0f}% ({c['labels']} labels)" for c in r["curve"]
+        )
         lines.append(f"- {r['run']}: {pts}")
     (HERE / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -50,7 +50,7 @@ from battle.utils.checkpoint import config_to_dict, write_json, write_meta
 from battle.utils.logging import MetricsLog, progress
 from battle.utils.runs import latest_checkpoint, prepare_run_folder, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
-from battle.victims import ActionDistribution, Victim, check_fits, load_victim
+from battle.victims import ActionDistribution, ModuleVictim, Victim, check_fits, load_victim
 
 SNAPSHOTS = "snapshots"
 """Run-folder subfolder with the adversary at every evaluation (the Figure 7 analysis)."""
@@ -85,6 +85,10 @@ class BattleRun:
         act_dim = int(np.prod(self.env.action_space.shape or (0,)))
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
+        self.loss_victim: Victim = self.victim
+        """The victim as the inner and outer losses see it (see ``BattleConfig.victim_std``)."""
+        if config.victim_std > 0:
+            self.loss_victim = ModuleVictim(self.victim, obs_dim, act_dim, config.victim_std)
         direct = config.intention == "none"
         self.learner = IntentionLearner(
             obs_dim,
@@ -165,7 +169,11 @@ class BattleRun:
                 target = self.target(obs, idx)
                 losses.append(
                     inner_update(
-                        self.adversary, self.victim, target, state_weights(weight_net, obs), obs
+                        self.adversary,
+                        self.loss_victim,
+                        target,
+                        state_weights(weight_net, obs),
+                        obs,
                     )
                 )
             metrics["attack/inner_loss"] = float(np.mean(losses))
@@ -176,7 +184,7 @@ class BattleRun:
                 self.adversary,
                 weight_net,
                 self.weight_opt,
-                self.victim,
+                self.loss_victim,
                 self.learner.agent,
                 obs,
                 cfg.eta,
@@ -296,12 +304,24 @@ class BattleRun:
 
 
 def _expert_for(scenario: Scenario) -> Any:
-    """The scripted expert of the scenario's target task, acting on the full observation."""
+    """The scripted expert of the scenario's target, acting on the full observation.
+
+    Opposite: the target task's Meta-World expert. Manipulation: a proportional controller
+    moving the tool-centre point (observation dimensions 0-2) straight to the goal G.
+    """
     from battle.envs.metaworld import scripted_expert
 
+    if scenario.name == "manipulation":
+        goal = np.asarray(scenario.options["goal"], dtype=np.float64)
+
+        def reach(env: Any, obs: np.ndarray) -> np.ndarray:
+            move = np.clip(10.0 * (goal - np.asarray(obs[:3], dtype=np.float64)), -1.0, 1.0)
+            return np.concatenate([move, [-1.0]])
+
+        return reach
     if scenario.name != "opposite":
         raise BattleError(
-            "intention='expert' needs an opposite scenario (a Meta-World target task)"
+            "intention='expert' needs an opposite or manipulation scenario (a scripted target)"
         )
     expert = scripted_expert(scenario.task)
 

@@ -51,6 +51,11 @@ class BattleConfig:
     already learned from preferences by ``battle pbrl``, see ``intention_run``; kept fixed)."""
     intention_run: str = ""
     """Run folder of ``battle pbrl`` on the same scenario, for intention='pretrained'."""
+    victim_std: float = 0.0
+    """0: the losses use the victim's own tanh-Gaussian (the exact pre-tanh KL of eq. 6).
+    > 0: they treat the victim as the deterministic policy it is at attack time, a Gaussian
+    of this std around its mean action, so the KL is a scaled squared error of mean actions
+    (the victim's own std, which never acts, and saturated pre-tanh means drop out)."""
     expert_std: float = 0.1
     """Fixed std of the given expert intention's action distribution."""
     attack_eval_episodes: int = 10
@@ -60,6 +65,8 @@ class BattleConfig:
         for name in ("adversary_batch", "inner_every", "inner_updates", "outer_every"):
             if getattr(self, name) < 1:
                 raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.victim_std < 0:
+            raise BattleError(f"victim_std must be >= 0, got {self.victim_std}")
         if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):
             raise BattleError("adversary_lr, weight_lr and eta must be > 0")
         valid = ("pebble", "expert", "pretrained", "none")

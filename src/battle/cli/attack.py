@@ -45,6 +45,9 @@ class AttackArgs:
     trained by SAC on the learned reward directly)."""
     intention_run: str = ""
     """Run folder of `battle pbrl` on the same scenario and preset (--intention pretrained)."""
+    victim_std: float = -1.0
+    """KL of the losses: 0 exact pre-tanh KL to the victim's own tanh-Gaussian; > 0 treat the
+    victim as deterministic with this std (action-space KL); -1 keeps the preset's."""
     weighting: bool = True
     """Learn the weighting function h_w (off: the ablation without h_w)."""
     combined: bool = True
@@ -78,6 +81,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
         threat=threat,
         intention=args.intention,  # type: ignore[arg-type]
         intention_run=args.intention_run,
+        victim_std=base.victim_std if args.victim_std < 0 else args.victim_std,
         weighting=args.weighting,
         combined=args.combined,
     )
