@@ -215,5 +215,21 @@ def test_compare_writes_the_table(tmp_path: Path) -> None:
     assert np.isfinite([r["success_mean"] for r in result["rows"]]).all()
     again = compare(args)  # finished runs are skipped
     assert all(v.startswith("skipped") for v in again["runs"].values())
-    with pytest.raises(BattleError):
+    with pytest.raises(BattleError, match="unknown method 'psychic'"):
         compare(replace(args, methods="battle,psychic"))
+    with pytest.raises(BattleError, match="unknown method 'sa-rl:best'"):
+        compare(replace(args, methods="sa-rl:best"))
+
+
+def test_compare_mixes_learned_and_oracle_runs_in_parallel(tmp_path: Path) -> None:
+    args = CompareArgs(
+        methods="sa-rl,sa-rl:oracle,random", seeds="0", preset="tiny", out=str(tmp_path), workers=2
+    )
+    assert args.method_list() == [("sa-rl", False), ("sa-rl", True), ("random", False)]
+    result = compare(args)
+    assert {r["method"] for r in result["rows"]} == {"sa-rl", "sa-rl (oracle)", "random"}
+    oracle = json.loads((tmp_path / "sa-rl-oracle-seed0" / "result.json").read_text())
+    learned = json.loads((tmp_path / "sa-rl-seed0" / "result.json").read_text())
+    assert oracle["labels_used"] == 0 and learned["labels_used"] > 0
+    table = (tmp_path / "comparison.md").read_text()
+    assert "| sa-rl (oracle) |" in table

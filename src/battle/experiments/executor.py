@@ -22,8 +22,8 @@ from typing import Any
 
 from battle.attacks.config import BattleConfig, battle_preset
 from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
-from battle.cli.compare import CompareArgs, run_one
 from battle.errors import BattleError
+from battle.experiments.methods import run_one
 from battle.experiments.spec import RunSpec, SweepSpec, expand
 from battle.utils.checkpoint import write_json
 
@@ -57,7 +57,7 @@ def rl_config(run: RunSpec) -> RLAttackConfig:
 
 
 def _uses_defaults(run: RunSpec) -> bool:
-    """Whether ``compare.run_one`` runs ``run`` as it is (no ablation, budget or eps change)."""
+    """Whether ``methods.run_one`` runs ``run`` as it is (no ablation, budget or eps change)."""
     default_eps = rl_attack_preset(run.preset).threat.eps
     return run.method in ("battle", "sa-rl", "pa-ad", "random") and (
         run.labels == 0 and run.eps == default_eps
@@ -65,7 +65,7 @@ def _uses_defaults(run: RunSpec) -> bool:
 
 
 def _run_random_eps(scenario: Any, run: RunSpec, run_dir: Path, progress: bool) -> None:
-    """``compare.run_random`` at a non-default eps (``CompareArgs`` has no eps field)."""
+    """``methods.run_random`` at a non-default eps (it has no eps argument)."""
     import numpy as np
 
     from battle.attacks.base import RandomAttack, evaluate_attack
@@ -119,17 +119,7 @@ def run_method(run: RunSpec, run_dir: Path, progress: bool = False) -> None:
 
     scenario = make_scenario(run.scenario, run.task)
     if _uses_defaults(run):
-        args = CompareArgs(
-            scenario=run.scenario,
-            task=run.task,
-            methods=run.method,
-            oracle=run.oracle,
-            seeds=str(run.seed),
-            preset=run.preset,
-            out=str(run_dir.parent),
-            progress=progress,
-        )
-        run_one(scenario, args, run.method, run.seed, run_dir)
+        run_one(scenario, run.method, run.oracle, run.seed, run.preset, run_dir, 0, progress)
     elif run.method == "random":
         _run_random_eps(scenario, run, run_dir, progress)
     elif run.method.startswith("battle"):

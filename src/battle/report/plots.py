@@ -80,3 +80,34 @@ def reward_traces(
     fig.savefig(out, dpi=120)
     plt.close(fig)
     return out
+
+
+def plot_comparison(records: dict[str, list[dict[str, Any]]], out: Path, title: str) -> Path | None:
+    """Success against env steps, mean ± std over seeds per method (None without matplotlib)."""
+    try:
+        plt = pyplot()
+    except BattleError:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for method, recs in records.items():
+        curves = [np.asarray(r["curve"], dtype=np.float64).reshape(-1, 2) for r in recs]
+        curves = [c for c in curves if len(c)]
+        if not curves:
+            continue
+        steps = np.unique(np.concatenate([c[:, 0] for c in curves]))
+        if len(steps) == 1 or all(r["env_steps"] == 0 for r in recs):  # untrained: a level
+            ax.axhline(float(np.mean([c[:, 1].mean() for c in curves])), ls="--", label=method)
+            continue
+        ys = np.stack([np.interp(steps, c[:, 0], c[:, 1]) for c in curves])
+        mean, std = ys.mean(0), ys.std(0)
+        ax.plot(steps, mean, label=method)
+        ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("attack success")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

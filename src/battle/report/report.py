@@ -6,7 +6,7 @@ point), groups runs by (scenario, task) and, within each, by method, eps and lab
 mean ± std over seeds of the final headline success, the clean success, labels and env
 steps used, the number of seeds. Runs with ``failed.json`` and no ``result.json`` are listed.
 Each (scenario, task) gets ``curve-<scenario>-<task>.png`` (headline success against env
-steps, mean with shaded std over seeds; see :func:`battle.cli.compare.plot_comparison`).
+steps, mean with shaded std over seeds; see :func:`battle.report.plots.plot_comparison`).
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from battle.cli.compare import plot_comparison
 from battle.errors import BattleError
+from battle.report.plots import plot_comparison
 from battle.utils.checkpoint import read_json
 
 
