@@ -93,7 +93,8 @@ def test_shipped_specs_load_and_expand() -> None:
     for base in (
         "figure4_manipulation",
         "figure5_opposite",
-        "table2_ablations",
+        "table2_ablations_manipulation",
+        "table2_ablations_opposite",
         "table6_labels",
         "figure8_budgets",
     ):
@@ -114,6 +115,7 @@ def test_run_configs() -> None:
     assert config.pebble.seed == 3 and config.pebble.max_feedback == 64 and config.pebble.oracle
     assert config.threat.eps == 0.05
     assert not ex.battle_config(replace_method(run, "battle-no-combined")).combined
+    assert ex.battle_config(replace_method(run, "battle-no-intention")).intention == "none"
     rl = ex.rl_config(replace_method(run, "sa-rl"))
     assert rl.oracle and rl.pebble.max_feedback == 64 and rl.threat.eps == 0.05
     default = ex.rl_config(RunSpec("opposite", "door-unlock", "sa-rl", 0, 0, 0.1, "tiny", False))
@@ -254,6 +256,12 @@ def test_report(tiny_sweep: tuple[Path, dict[str, Any]]) -> None:
     assert png.is_file() and png.stat().st_size > 0 and f"]({png.name})" in md
     page = (out / "report.html").read_text()
     assert "<table>" in page and "<td>sa-rl</td>" in page and png.name in page
+    # the paper's layout: one row per scenario x task, one column per method
+    assert "| scenario | task | random | sa-rl |" in md
+    assert "| opposite | door-unlock | " in md
+    # Figure 9 from the sa-rl run's saved reward model and query pool
+    assert "labels0-seed0/reward_vs_true.png), r = " in md
+    assert any(out.rglob("reward_vs_true.png"))
 
 
 def test_cli_functions(tiny_sweep: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:

@@ -66,11 +66,17 @@ def sweep(args: SweepArgs) -> dict[str, Any]:
         num_cpus=args.num_cpus,
         num_gpus=args.num_gpus,
         address=args.address,
+        command=_command_line(args, out),
     )
     finished = [n for n, s in result["runs"].items() if s != "failed"]
     result["report"] = str(build_report(out)) if finished or result["failed"] else None
     result["spec"] = spec.name
     return result
+
+
+def _command_line(args: SweepArgs, out: Path) -> str:
+    line = f"battle sweep {args.spec} --out {out} --executor {args.executor}"
+    return line + (f" --workers {args.workers}" if args.executor == "local" else "")
 
 
 def format_sweep(r: dict[str, Any]) -> str:

@@ -23,7 +23,7 @@ from typing import Any
 from battle.attacks.config import BattleConfig, battle_preset
 from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
 from battle.errors import BattleError
-from battle.experiments.methods import run_one
+from battle.experiments.methods import run_one, run_random
 from battle.experiments.spec import RunSpec, SweepSpec, expand
 from battle.utils.checkpoint import write_json
 
@@ -37,6 +37,7 @@ def battle_config(run: RunSpec) -> BattleConfig:
         run.preset,
         weighting=run.method != "battle-no-weighting",
         combined=run.method != "battle-no-combined",
+        intention="none" if run.method == "battle-no-intention" else "pebble",
     )
     pebble = replace(
         config.pebble,
@@ -64,55 +65,6 @@ def _uses_defaults(run: RunSpec) -> bool:
     )
 
 
-def _run_random_eps(scenario: Any, run: RunSpec, run_dir: Path, progress: bool) -> None:
-    """``methods.run_random`` at a non-default eps (it has no eps argument)."""
-    import numpy as np
-
-    from battle.attacks.base import RandomAttack, evaluate_attack
-    from battle.attacks.records import write_record
-    from battle.utils.logging import MetricsLog
-    from battle.utils.seeding import resolve_device, seed_everything
-    from battle.victims import load_victim
-
-    started = time.time()
-    config = rl_config(run)
-    seed_everything(run.seed)
-    victim = load_victim(scenario.victim, resolve_device(config.pebble.device))
-    env = scenario.make_env(run.seed)
-    obs_dim = int(np.prod(env.observation_space.shape or (0,)))
-    env.close()
-    attack = RandomAttack(config.threat, obs_dim, run.seed)
-    report = evaluate_attack(
-        scenario,
-        victim,
-        attack,
-        config.attack_eval_episodes,
-        seed=run.seed + 20_000,
-        show_progress=progress,
-        max_steps=config.pebble.max_episode_steps,
-    )
-    (run_dir / "metrics.jsonl").unlink(missing_ok=True)
-    with MetricsLog(run_dir / "metrics.jsonl") as log:
-        log.write(0, **{"eval/attack_success": report.attack.headline(scenario.headline)})
-    write_json(run_dir / "summary.json", {"method": "random", "report": report.summary()})
-    wall = round(time.time() - started, 1)
-    threat = config.threat
-    write_record(
-        run_dir,
-        "random",
-        {},
-        scenario,
-        threat.eps,
-        threat.norm,
-        run.seed,
-        run.preset,
-        0,
-        0,
-        report,
-        wall,
-    )
-
-
 def run_method(run: RunSpec, run_dir: Path, progress: bool = False) -> None:
     """Train (or evaluate) one run into ``run_dir``; raises on failure."""
     from battle.envs import make_scenario
@@ -121,7 +73,7 @@ def run_method(run: RunSpec, run_dir: Path, progress: bool = False) -> None:
     if _uses_defaults(run):
         run_one(scenario, run.method, run.oracle, run.seed, run.preset, run_dir, 0, progress)
     elif run.method == "random":
-        _run_random_eps(scenario, run, run_dir, progress)
+        run_random(scenario, run.seed, run.preset, run_dir, 0, progress, eps=run.eps)
     elif run.method.startswith("battle"):
         from battle.attacks.battle import train_battle
 
@@ -278,13 +230,15 @@ def run_sweep(
     num_cpus: float = 1.0,
     num_gpus: float = 0.0,
     address: str = "",
+    command: str = "",
 ) -> dict[str, Any]:
     """Run every grid point of ``spec`` into ``out_dir`` (see the module docstring).
 
-        Returns ``runs`` (name -> ran, skipped or failed), ``failed`` (name -> error text),
-        ``out`` and ``wall_clock_s``. ``num_cpus`` and ``num_gpus`` (a fraction shares a GPU) are
-    each ray task's resource request; ``address`` names a running ray cluster (empty: start a
-    local instance for this sweep).
+    Returns ``runs`` (name -> ran, skipped or failed), ``failed`` (name -> error text),
+    ``out`` and ``wall_clock_s``. ``num_cpus`` and ``num_gpus`` (a fraction shares a GPU)
+    are each ray task's resource request; ``address`` names a running ray cluster (empty:
+    start a local instance for this sweep). ``command`` (the command line that ran it) goes
+    into ``sweep.json`` for the report.
     """
     if executor not in EXECUTORS:
         raise BattleError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
@@ -297,7 +251,8 @@ def run_sweep(
     out.mkdir(parents=True, exist_ok=True)
     started = time.time()
     with sweep_lock(out):
-        write_json(out / "sweep.json", {"spec": asdict(spec), "runs": [r.name for r in runs]})
+        info = {"spec": asdict(spec), "runs": [r.name for r in runs], "command": command}
+        write_json(out / "sweep.json", info)
         status: dict[str, str] = {}
         todo = []
         for run in runs:

@@ -52,10 +52,16 @@ def run_random(
     out_dir: Path,
     episodes: int = 0,
     progress: bool = False,
+    eps: float | None = None,
 ) -> None:
-    """Evaluate the Random baseline (no training) and write its result.json."""
+    """Evaluate the Random baseline (no training) and write its result.json.
+
+    ``eps`` (None: the preset's) is the budget of the random perturbation.
+    """
     started = time.time()
     config = _rl_config(preset, seed, False, episodes)
+    if eps is not None:
+        config = replace(config, threat=replace(config.threat, eps=eps))
     seed_everything(seed)
     device = resolve_device(config.pebble.device)
     victim = load_victim(scenario.victim, device)

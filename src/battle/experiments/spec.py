@@ -21,11 +21,12 @@ METHODS: tuple[str, ...] = (
     "battle",
     "battle-no-weighting",
     "battle-no-combined",
+    "battle-no-intention",
     "sa-rl",
     "pa-ad",
     "random",
 )
-"""Methods of a sweep: BATTLE, its two Table 2 ablations, SA-RL, PA-AD and Random."""
+"""Methods of a sweep: BATTLE, its three Table 2 ablations, SA-RL, PA-AD and Random."""
 
 PRESETS: tuple[str, ...] = tuple(PEBBLE_PRESETS)
 """Presets every method has: paper, cpu, tiny."""
@@ -42,7 +43,8 @@ class SweepSpec:
     tasks: tuple[str, ...] = TASKS
     """Tasks (a TOML list, or "all" for the paper's eight)."""
     methods: tuple[str, ...] = ("battle", "sa-rl", "pa-ad", "random")
-    """Methods among battle, battle-no-weighting, battle-no-combined, sa-rl, pa-ad, random."""
+    """Methods among battle, battle-no-weighting, battle-no-combined, battle-no-intention,
+    sa-rl, pa-ad, random."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds (one run per seed of every grid point)."""
     labels: tuple[int, ...] = (0,)

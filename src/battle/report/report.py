@@ -7,6 +7,13 @@ mean ± std over seeds of the final headline success, the clean success, labels 
 steps used, the number of seeds. Runs with ``failed.json`` and no ``result.json`` are listed.
 Each (scenario, task) gets ``curve-<scenario>-<task>.png`` (headline success against env
 steps, mean with shaded std over seeds; see :func:`battle.report.plots.plot_comparison`).
+
+The report opens with the paper's layout: one row per (scenario, task), one column per
+method (Figures 4/5, Table 2) or, when the sweep varies the label budget or eps, per budget
+(Table 6, Figure 8), each cell the mean ± std over seeds; and with the command that ran the
+sweep. A section per run links its learned-versus-true reward plot (Figure 9, made from the
+run's saved reward model and query pool, with the Pearson correlation) and any GIF of
+attacked episodes in its folder.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ import numpy as np
 
 from battle.errors import BattleError
 from battle.report.plots import plot_comparison
+from battle.report.rewards import reward_vs_true
 from battle.utils.checkpoint import read_json
 
 
@@ -32,8 +40,10 @@ def _method_label(record: dict[str, Any], run: dict[str, Any]) -> str:
             method = "battle-no-weighting"
         elif method == "battle" and switches.get("combined") is False:
             method = "battle-no-combined"
-        if switches.get("intention") == "expert":
-            method += "-expert"
+        if switches.get("intention") == "none":
+            method = "battle-no-intention"
+        elif switches.get("intention") in ("expert", "pretrained"):
+            method += f"-{switches['intention']}"
     oracle = run.get("oracle", (record.get("switches") or {}).get("oracle", False))
     return f"{method} (oracle)" if oracle and method != "random" else method
 
@@ -105,6 +115,51 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _column(row: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    """The paper-layout column of a summary row: method, plus the swept budget if any."""
+    col = row["method"]
+    if len({r["eps"] for r in rows}) > 1:
+        col += f", eps {row['eps']:g}"
+    if len({r["budget"] for r in rows}) > 1:
+        col += f", {row['budget'] or 'preset'} labels"
+    return col
+
+
+def paper_table(groups: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
+    """Rows (scenario, task), columns method (x budget): mean ± std success in %."""
+    every = [row for recs in groups.values() for row in summarise_group(recs)]
+    columns = list(dict.fromkeys(_column(r, every) for r in every))
+    lines = [
+        "| scenario | task | " + " | ".join(columns) + " |",
+        "|---|---|" + "---|" * len(columns),
+    ]
+    for (scenario, task), recs in sorted(groups.items()):
+        cells = {
+            _column(r, every): f"{100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f}"
+            for r in summarise_group(recs)
+        }
+        row = " | ".join(cells.get(c, "-") for c in columns)
+        lines.append(f"| {scenario} | {task} | {row} |")
+    return lines
+
+
+def run_artifacts(sweep_dir: Path, records: list[dict[str, Any]]) -> list[str]:
+    """Per run: the Figure 9 plot (made here if the run learned a reward) and its videos."""
+    lines = []
+    for r in sorted(records, key=lambda rec: str(rec["_dir"])):
+        run_dir = sweep_dir / r["_dir"]
+        parts = []
+        corr = reward_vs_true(run_dir, run_dir / "reward_vs_true.png")
+        if corr is not None:
+            parts.append(
+                f"[learned vs true reward]({r['_dir']}/reward_vs_true.png), r = {corr:.2f}"
+            )
+        parts += [f"[video]({r['_dir']}/{gif.name})" for gif in sorted(run_dir.glob("*.gif"))]
+        if parts:
+            lines.append(f"* `{r['_dir']}`: " + "; ".join(parts))
+    return lines
+
+
 def _curve_key(row: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     key = row["method"]
     if len({r["eps"] for r in rows}) > 1:
@@ -130,17 +185,24 @@ def build_report(sweep_dir: str | Path) -> Path:
     name = read_json(sweep_file)["spec"]["name"] if sweep_file.is_file() else sweep_dir.name
     presets = sorted({str(r["preset"]) for r in finished})
     seeds = sorted({int(r["seed"]) for r in finished})
+    command = read_json(sweep_file).get("command") if sweep_file.is_file() else None
+    budgets = sorted({int(r["labels_used"]) for r in finished})
     lines = [
         f"# Sweep report: {name}",
         "",
         f"Preset: {', '.join(presets) or '-'}; seeds: {', '.join(map(str, seeds)) or '-'}; "
+        f"labels used per run: {', '.join(map(str, budgets)) or '-'}; "
         f"{len(finished)} finished run(s), {len(failed)} failed. Success is the headline "
         "success rate of the final attack evaluation, mean ± std over seeds.",
         "",
     ]
+    if command:
+        lines += ["Command:", "", f"    {command}", ""]
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in finished:
         groups.setdefault((str(r["scenario"]), str(r["task"])), []).append(r)
+    if groups:
+        lines += ["## Summary (the paper's layout)", "", *paper_table(groups), ""]
     for (scenario, task), recs in sorted(groups.items()):
         rows = summarise_group(recs)
         lines += [f"## {scenario} / {task}", "", *_table(rows), ""]
@@ -148,6 +210,9 @@ def build_report(sweep_dir: str | Path) -> Path:
         png = f"curve-{_safe(scenario)}-{_safe(task)}.png"
         if plot_comparison(curves, sweep_dir / png, f"{scenario} {task}") is not None:
             lines += [f"![{scenario} {task}]({png})", ""]
+    artifacts = run_artifacts(sweep_dir, finished)
+    if artifacts:
+        lines += ["## Runs: learned reward and videos", "", *artifacts, ""]
     if failed:
         lines += ["## Failed runs", ""]
         lines += [f"* `{f['_dir']}`: {f.get('error', '?')}" for f in failed]
