@@ -1,8 +1,9 @@
 """Milliseconds per BATTLE training iteration, broken down (cpu preset sizes).
 
 Times, on random replay data: one env step of the perturbed victim, one intention SAC update,
-one inner adversary step, one outer (meta-gradient) step and one reward-model epoch over 640
-labels; then the same matrix products alone (forward + backward of each MLP at that batch),
+one inner adversary step, one outer (meta-gradient) step, one reward-model epoch over the
+preset's label budget and one relabelling of a full buffer (amortised over the run as if every
+query round trained all epochs: an upper bound); then the same matrix products alone (forward + backward of each MLP at that batch),
 to show how far the whole is from the machine's limit.
 Usage: OMP_NUM_THREADS=2 .venv/bin/python benchmarks/battle/cost.py
 """
@@ -11,16 +12,21 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
 
+import itertools
+
 from battle.agents import SAC, ReplayBuffer
 from battle.attacks.adversary import Adversary
-from battle.attacks.bilevel import intention_distribution, inner_update, outer_update, state_weights
 from battle.attacks.battle import battle_preset
+from battle.attacks.bilevel import inner_update, intention_distribution, outer_update, state_weights
 from battle.attacks.weighting import WeightNet
 from battle.envs import make_scenario
+from battle.preferences.labels import LabelledPairs
+from battle.preferences.reward_model import RewardEnsemble
 from battle.victims import load_victim
 
 
@@ -49,16 +55,18 @@ def main() -> None:
         x = torch.as_tensor(obs, dtype=torch.float32)
         with torch.no_grad():
             a = victim(cfg.threat.apply(x, adv.delta(x, False))).numpy()
-        nxt, r, *_ = env.step(a)
+        nxt, r, terminated, truncated, _ = env.step(a)
         buf.add(obs, a, float(r), nxt, False)
-        obs = nxt
+        obs = env.reset()[0] if terminated or truncated else nxt
 
     def env_step() -> None:
         nonlocal obs
         x = torch.as_tensor(obs, dtype=torch.float32)
         with torch.no_grad():
             a = victim(cfg.threat.apply(x, adv.delta(x, False))).numpy()
-        obs, *_ = env.step(a)
+        obs, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:
+            obs, _ = env.reset()
 
     b = cfg.adversary_batch
     o = torch.as_tensor(buf.obs[:b])
@@ -70,23 +78,45 @@ def main() -> None:
         outer_update(adv, wnet, wopt, victim, sac, o, cfg.eta, None)
 
     sac_batch = buf.sample(cfg.pebble.sac.batch_size, rng, dev)
+    pc = cfg.pebble
+    reward = RewardEnsemble(39, 4, pc.reward, dev)
+    k, n = pc.segment, pc.max_feedback
+    pairs = LabelledPairs(
+        rng.normal(size=(n, k, 39)).astype(np.float32),
+        rng.uniform(-1, 1, (n, k, 4)).astype(np.float32),
+        rng.normal(size=(n, k, 39)).astype(np.float32),
+        rng.uniform(-1, 1, (n, k, 4)).astype(np.float32),
+        rng.integers(0, 2, n).astype(np.float32),
+    )
+    one_epoch = replace(pc.reward, max_epochs=1, stop_accuracy=2.0)
+    reward.config = one_epoch
+    relabel_buf = ReplayBuffer(39, 4, pc.buffer_size)
+    relabel_buf.pos, relabel_buf.full = 0, True
     rows = {
         "env_step_ms": timed(env_step, 500),
         "intention_sac_update_ms": timed(lambda: sac.update(sac_batch), 100),
         "inner_step_ms": timed(inner, 50),
         "outer_step_ms": timed(outer, 10),
+        "reward_epoch_ms": timed(lambda: reward.train(pairs, rng), 3),
+        "relabel_buffer_ms": timed(lambda: reward.relabel(relabel_buf), 3),
     }
+    rounds = pc.max_feedback // pc.queries_per_round
+    reward_per_step = (
+        rounds * (pc.reward.max_epochs * rows["reward_epoch_ms"] + rows["relabel_buffer_ms"])
+    ) / pc.total_steps  # worst case: every round trains all epochs
+    rows["reward_learning_per_step_ms"] = reward_per_step
     per_iter = (
         rows["env_step_ms"]
         + rows["intention_sac_update_ms"]
         + rows["inner_step_ms"] * cfg.inner_updates / cfg.inner_every
         + rows["outer_step_ms"] / cfg.outer_every
+        + reward_per_step
     )
     rows["iteration_ms"] = per_iter
 
     # the same matrix products alone: forward + backward of plain MLPs at these batch sizes
     def mlp_fb(sizes: list[int], batch: int) -> float:
-        layers = [torch.nn.Linear(i, j) for i, j in zip(sizes, sizes[1:])]
+        layers = [torch.nn.Linear(i, j) for i, j in itertools.pairwise(sizes)]
         x = torch.randn(batch, sizes[0])
 
         def run() -> None:
