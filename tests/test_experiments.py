@@ -275,3 +275,9 @@ def test_cli_functions(tiny_sweep: tuple[Path, dict[str, Any]], tmp_path: Path) 
     assert set(r["runs"].values()) == {"skipped"} and r["report"]
     assert "2 skipped" in format_sweep(r)
     assert report(ReportArgs(sweep_dir=str(out)))["report"].endswith("report.md")
+    part = sweep(SweepArgs(spec=str(spec), out=str(out), only_methods="random", only_seeds="0"))
+    assert list(part["runs"].values()) == ["skipped"] and "random" in next(iter(part["runs"]))
+    with pytest.raises(BattleError, match="not in the spec"):
+        sweep(SweepArgs(spec=str(spec), out=str(out), only_methods="pa-ad", dry_run=True))
+    with pytest.raises(BattleError, match="not in the spec"):
+        sweep(SweepArgs(spec=str(spec), out=str(out), only_seeds="7", dry_run=True))

@@ -8,12 +8,13 @@ one sweep per folder at a time) and writes the report. ``report`` rebuilds ``rep
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from battle.errors import BattleError
 from battle.experiments.executor import run_sweep
-from battle.experiments.spec import expand, load_spec
+from battle.experiments.spec import SweepSpec, expand, load_spec
 from battle.report.report import build_report
 
 
@@ -36,6 +37,11 @@ class SweepArgs:
     address: str = ""
     """Address of a running ray cluster, e.g. ray://head:10001 or auto; empty: start a local
     ray instance for this sweep (ray executor only)."""
+    only_methods: str = ""
+    """Run only these of the spec's methods (comma-separated; empty: all). The other runs
+    stay in the grid for a later call: finished ones are skipped then."""
+    only_seeds: str = ""
+    """Run only these of the spec's seeds (comma-separated; empty: all)."""
     progress: bool = False
     """Show each run's progress bars (workers=1 only)."""
     dry_run: bool = False
@@ -52,7 +58,7 @@ class ReportArgs:
 
 def sweep(args: SweepArgs) -> dict[str, Any]:
     """Load and expand the spec, run it (unless ``dry_run``), write the report."""
-    spec = load_spec(args.spec)
+    spec = _subset(load_spec(args.spec), args.only_methods, args.only_seeds)
     runs = expand(spec)
     out = Path(args.out) if args.out else Path("runs/sweeps") / spec.name
     if args.dry_run:
@@ -74,9 +80,31 @@ def sweep(args: SweepArgs) -> dict[str, Any]:
     return result
 
 
+def _subset(spec: SweepSpec, methods: str, seeds: str) -> SweepSpec:
+    """``spec`` restricted to some of its methods and seeds (each must be in the spec)."""
+    if methods:
+        chosen = tuple(m.strip() for m in methods.split(",") if m.strip())
+        extra = [m for m in chosen if m not in spec.methods]
+        if extra:
+            raise BattleError(f"--only-methods {extra} not in the spec's {list(spec.methods)}")
+        spec = replace(spec, methods=chosen)
+    if seeds:
+        try:
+            numbers = tuple(int(x) for x in seeds.split(",") if x.strip())
+        except ValueError:
+            raise BattleError(f"bad --only-seeds {seeds!r}; use e.g. 0,1") from None
+        extra_seeds = [n for n in numbers if n not in spec.seeds]
+        if extra_seeds:
+            raise BattleError(f"--only-seeds {extra_seeds} not in the spec's {list(spec.seeds)}")
+        spec = replace(spec, seeds=numbers)
+    return spec
+
+
 def _command_line(args: SweepArgs, out: Path) -> str:
     line = f"battle sweep {args.spec} --out {out} --executor {args.executor}"
-    return line + (f" --workers {args.workers}" if args.executor == "local" else "")
+    line += f" --workers {args.workers}" if args.executor == "local" else ""
+    line += f" --only-methods {args.only_methods}" if args.only_methods else ""
+    return line + (f" --only-seeds {args.only_seeds}" if args.only_seeds else "")
 
 
 def format_sweep(r: dict[str, Any]) -> str:
