@@ -217,12 +217,12 @@ def test_victim_std_makes_the_losses_see_a_deterministic_victim(tmp_path: Path) 
 
 
 def test_manipulation_expert_reaches_the_goal() -> None:
-    from battle.attacks.battle import _expert_for
+    from battle.attacks.intentions import scripted_intention
     from battle.evaluation.evaluate import evaluate_policy
 
     scenario = make_scenario("manipulation", "drawer-open")
-    expert = _expert_for(scenario)
+    expert = scripted_intention(scenario)
     result = evaluate_policy(scenario, lambda obs: expert(None, obs), episodes=1, seed=0)
     assert result.success_any == 1.0
     with pytest.raises(BattleError, match="opposite or manipulation"):
-        _expert_for(make_scenario("task", "drawer-open"))
+        scripted_intention(make_scenario("task", "drawer-open"))

@@ -38,10 +38,10 @@ from battle.attacks.adversary import Adversary
 from battle.attacks.base import evaluate_attack, training_eval
 from battle.attacks.bilevel import inner_update, intention_distribution, outer_update, state_weights
 from battle.attacks.config import BattleConfig, battle_preset
+from battle.attacks.intentions import load_pretrained, scripted_intention
 from battle.attacks.records import write_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario
-from battle.errors import BattleError
 from battle.evaluation.evaluate import evaluate_policy
 from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.preferences.learner import IntentionLearner
@@ -119,13 +119,13 @@ class BattleRun:
         self.expert = None
         self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), dtype=np.float32)
         if config.intention == "expert":
-            self.expert = _expert_for(scenario)
+            self.expert = scripted_intention(scenario)
         self.learns_intention = config.intention in ("pebble", "none")
         """Whether PEBBLE runs here (off for a given intention: scripted or pretrained)."""
         self.given_labels = 0
         """Labels a pretrained intention policy was learned from (counted in the budget)."""
         if config.intention == "pretrained" and ckpt is None:
-            self.given_labels = _load_pretrained(self.learner, scenario, config.intention_run)
+            self.given_labels = load_pretrained(self.learner, scenario, config.intention_run)
         self.state.setdefault("given_labels", self.given_labels)
         if ckpt is not None:
             self.load(ckpt)
@@ -301,66 +301,6 @@ class BattleRun:
     def close(self) -> None:
         self.env.close()
         self.learner.close()
-
-
-def _expert_for(scenario: Scenario) -> Any:
-    """The scripted expert of the scenario's target, acting on the full observation.
-
-    Opposite: the target task's Meta-World expert. Manipulation: a proportional controller
-    moving the tool-centre point (observation dimensions 0-2) straight to the goal G.
-    """
-    from battle.envs.metaworld import scripted_expert
-
-    if scenario.name == "manipulation":
-        goal = np.asarray(scenario.options["goal"], dtype=np.float64)
-
-        def reach(env: Any, obs: np.ndarray) -> np.ndarray:
-            move = np.clip(10.0 * (goal - np.asarray(obs[:3], dtype=np.float64)), -1.0, 1.0)
-            return np.concatenate([move, [-1.0]])
-
-        return reach
-    if scenario.name != "opposite":
-        raise BattleError(
-            "intention='expert' needs an opposite or manipulation scenario (a scripted target)"
-        )
-    expert = scripted_expert(scenario.task)
-
-    def act(env: Any, obs: np.ndarray) -> np.ndarray:
-        full = np.asarray(obs, dtype=np.float64).copy()
-        full[36:39] = env.unwrapped._get_pos_goal()  # the goal (no side effects, unlike _get_obs)
-        return np.clip(expert(full), -1.0, 1.0)
-
-    return act
-
-
-def _load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str) -> int:
-    """Load a finished ``battle pbrl`` run's SAC into ``learner``; returns its label count."""
-    from battle.utils.checkpoint import read_json
-
-    folder = Path(run_dir)
-    ckpt = latest_checkpoint(folder) if folder.is_dir() else None
-    if ckpt is None or not (folder / "summary.json").is_file():
-        raise BattleError(f"intention_run {run_dir!r} is not a finished `battle pbrl` run folder")
-    theirs = read_json(folder / "scenario.json")
-    ours = {"name": scenario.name, "task": scenario.task, "options": scenario.options}
-    if theirs != _jsonable(ours):
-        raise BattleError(
-            f"intention_run {run_dir!r} was trained on {theirs}, not on this scenario {ours}"
-        )
-    hidden = read_json(folder / "config.json").get("sac", {}).get("hidden")
-    if hidden is None or tuple(hidden) != tuple(learner.config.sac.hidden):
-        raise BattleError(
-            f"intention_run {run_dir!r} has SAC widths {hidden}, this preset "
-            f"{list(learner.config.sac.hidden)}: train it with the same preset"
-        )
-    learner.agent.load(ckpt)
-    return int(read_json(folder / "summary.json")["labelled"])
-
-
-def _jsonable(value: Any) -> Any:
-    import json
-
-    return json.loads(json.dumps(value))
 
 
 def train_battle(

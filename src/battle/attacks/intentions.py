@@ -1,0 +1,78 @@
+"""Given intention policies: a scripted expert of the target, or a pretrained PbRL policy.
+
+Analysis options of the BATTLE attack (``BattleConfig.intention`` ``expert`` and
+``pretrained``) that separate what the adversary can reach from what preference learning
+delivers in the same run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from battle.envs.scenarios import Scenario
+from battle.errors import BattleError
+from battle.preferences.learner import IntentionLearner
+from battle.utils.runs import latest_checkpoint
+
+
+def scripted_intention(scenario: Scenario) -> Any:
+    """The scripted expert of the scenario's target, acting on the full observation.
+
+    Opposite: the target task's Meta-World expert. Manipulation: a proportional controller
+    moving the tool-centre point (observation dimensions 0-2) straight to the goal G.
+    """
+    from battle.envs.metaworld import scripted_expert
+
+    if scenario.name == "manipulation":
+        goal = np.asarray(scenario.options["goal"], dtype=np.float64)
+
+        def reach(env: Any, obs: np.ndarray) -> np.ndarray:
+            move = np.clip(10.0 * (goal - np.asarray(obs[:3], dtype=np.float64)), -1.0, 1.0)
+            return np.concatenate([move, [-1.0]])
+
+        return reach
+    if scenario.name != "opposite":
+        raise BattleError(
+            "intention='expert' needs an opposite or manipulation scenario (a scripted target)"
+        )
+    expert = scripted_expert(scenario.task)
+
+    def act(env: Any, obs: np.ndarray) -> np.ndarray:
+        full = np.asarray(obs, dtype=np.float64).copy()
+        full[36:39] = env.unwrapped._get_pos_goal()  # the goal (no side effects, unlike _get_obs)
+        return np.clip(expert(full), -1.0, 1.0)
+
+    return act
+
+
+def load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str) -> int:
+    """Load a finished ``battle pbrl`` run's SAC into ``learner``; returns its label count."""
+    from battle.utils.checkpoint import read_json
+
+    folder = Path(run_dir)
+    ckpt = latest_checkpoint(folder) if folder.is_dir() else None
+    if ckpt is None or not (folder / "summary.json").is_file():
+        raise BattleError(f"intention_run {run_dir!r} is not a finished `battle pbrl` run folder")
+    theirs = read_json(folder / "scenario.json")
+    ours = {"name": scenario.name, "task": scenario.task, "options": scenario.options}
+    if theirs != jsonable(ours):
+        raise BattleError(
+            f"intention_run {run_dir!r} was trained on {theirs}, not on this scenario {ours}"
+        )
+    hidden = read_json(folder / "config.json").get("sac", {}).get("hidden")
+    if hidden is None or tuple(hidden) != tuple(learner.config.sac.hidden):
+        raise BattleError(
+            f"intention_run {run_dir!r} has SAC widths {hidden}, this preset "
+            f"{list(learner.config.sac.hidden)}: train it with the same preset"
+        )
+    learner.agent.load(ckpt)
+    return int(read_json(folder / "summary.json")["labelled"])
+
+
+def jsonable(value: Any) -> Any:
+    import json
+
+    return json.loads(json.dumps(value))
