@@ -116,7 +116,7 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def _column(row: dict[str, Any], rows: list[dict[str, Any]]) -> str:
-    """The paper-layout column of a summary row: method, plus the swept budget if any."""
+    """A summary row's name in tables and curve legends: method, plus the swept budget if any."""
     col = row["method"]
     if len({r["eps"] for r in rows}) > 1:
         col += f", eps {row['eps']:g}"
@@ -160,15 +160,6 @@ def run_artifacts(sweep_dir: Path, records: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
-def _curve_key(row: dict[str, Any], rows: list[dict[str, Any]]) -> str:
-    key = row["method"]
-    if len({r["eps"] for r in rows}) > 1:
-        key += f" eps {row['eps']:g}"
-    if len({r["budget"] for r in rows}) > 1:
-        key += f" labels {row['budget'] or 'preset'}"
-    return key
-
-
 def _safe(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", text)
 
@@ -206,7 +197,7 @@ def build_report(sweep_dir: str | Path) -> Path:
     for (scenario, task), recs in sorted(groups.items()):
         rows = summarise_group(recs)
         lines += [f"## {scenario} / {task}", "", *_table(rows), ""]
-        curves = {_curve_key(row, rows): row["records"] for row in rows}
+        curves = {_column(row, rows): row["records"] for row in rows}
         png = f"curve-{_safe(scenario)}-{_safe(task)}.png"
         if plot_comparison(curves, sweep_dir / png, f"{scenario} {task}") is not None:
             lines += [f"![{scenario} {task}]({png})", ""]
