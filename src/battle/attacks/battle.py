@@ -22,7 +22,9 @@ trained by PEBBLE on the learned reward of the executed actions (steps 3 and 4 d
 With a *given* intention policy (``intention="expert"``, the scripted expert of the target
 task) steps 2 and 5 disappear: the expert's action at each visited
 state is stored as the inner loss's target (a fixed-std distribution), and h_w stays at 1
-because there is no critic for the outer loss.
+because there is no critic for the outer loss. A *pretrained* intention policy
+(``intention="pretrained"``, a finished ``battle pbrl`` run) is kept fixed: step 2 and 5
+disappear, the combined policy and both adversary updates stay.
 """
 
 from __future__ import annotations
@@ -122,11 +124,11 @@ class BattleRun:
             self.expert = scripted_intention(scenario)
         self.learns_intention = config.intention in ("pebble", "none")
         """Whether PEBBLE runs here (off for a given intention: scripted or pretrained)."""
-        self.given_labels = 0
-        """Labels a pretrained intention policy was learned from (counted in the budget)."""
-        if config.intention == "pretrained" and ckpt is None:
-            self.given_labels = load_pretrained(self.learner, scenario, config.intention_run)
-        self.state.setdefault("given_labels", self.given_labels)
+        if config.intention == "pretrained" and ckpt is None:  # its labels count in the budget
+            self.state["given_labels"] = load_pretrained(
+                self.learner, scenario, config.intention_run
+            )
+        self.state.setdefault("given_labels", 0)
         if ckpt is not None:
             self.load(ckpt)
 
