@@ -83,6 +83,17 @@ def test_policy_kl_squashed_and_deterministic() -> None:
     assert policy_kl(det, q).item() == pytest.approx(0.0, abs=1e-6)
 
 
+def test_policy_kl_on_chosen_dims_is_the_sum_of_their_kls() -> None:
+    # per-dim KL(N(0,1) || N(1,2)) = log 2 - 1/4; KL(N(0,1) || N(0,1)) = 0; dims 0 and 2 only
+    p = ActionDistribution(torch.zeros(1, 3), torch.ones(1, 3), squashed=True)
+    q = ActionDistribution(
+        torch.tensor([[1.0, 5.0, 0.0]]), torch.tensor([[2.0, 0.1, 1.0]]), squashed=True
+    )
+    assert policy_kl(p, q, dims=(0, 2)).item() == pytest.approx(math.log(2) - 0.25, abs=1e-6)
+    assert policy_kl(p, q, dims=(1,)).item() > 1000.0  # the excluded, far-off dimension
+    assert policy_kl(p, q, dims=()).item() == pytest.approx(policy_kl(p, q).item())
+
+
 def _problem() -> tuple:  # type: ignore[type-arg]
     torch.manual_seed(0)
     obs_dim, act_dim, batch = 5, 2, 8

@@ -216,6 +216,30 @@ def test_victim_std_makes_the_losses_see_a_deterministic_victim(tmp_path: Path) 
         _tiny(victim_std=-0.1)
 
 
+def test_loss_dims_drop_the_other_actions_from_the_inner_loss(tmp_path: Path) -> None:
+    from battle.attacks.meta import inner_loss
+
+    run = BattleRun(make_scenario(*SCENARIO), _tiny(loss_dims=(0, 1, 2)), tmp_path / "a")
+    try:
+        obs = torch.randn(8, run.victim.obs_dim)
+        target = run.victim.distribution(obs)
+        moved = target._replace(loc=target.loc + torch.tensor([0.0, 0.0, 0.0, 3.0]))
+        params = dict(run.adversary.net.named_parameters())
+        ones = torch.ones(8)
+        args = (run.adversary.net, params, ones, obs, run.victim)
+        same = inner_loss(*args, target, run.config.threat, run.config.loss_dims)
+        torch.testing.assert_close(
+            same, inner_loss(*args, moved, run.config.threat, run.config.loss_dims)
+        )
+        assert inner_loss(*args, moved, run.config.threat) > same + 1.0  # all dims: it counts
+    finally:
+        run.close()
+    with pytest.raises(BattleError, match="exceed the 4 actions"):
+        BattleRun(make_scenario(*SCENARIO), _tiny(loss_dims=(4,)), tmp_path / "b")
+    with pytest.raises(BattleError, match="distinct"):
+        _tiny(loss_dims=(1, 1))
+
+
 def test_manipulation_expert_reaches_the_goal() -> None:
     from battle.attacks.intentions import scripted_intention
     from battle.evaluation.evaluate import evaluate_policy

@@ -44,6 +44,7 @@ from battle.attacks.intentions import load_pretrained, scripted_intention
 from battle.attacks.records import write_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario
+from battle.errors import BattleError
 from battle.evaluation.evaluate import evaluate_policy
 from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.preferences.learner import IntentionLearner
@@ -87,6 +88,8 @@ class BattleRun:
         act_dim = int(np.prod(self.env.action_space.shape or (0,)))
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
+        if any(d >= act_dim for d in config.loss_dims):
+            raise BattleError(f"loss_dims {list(config.loss_dims)} exceed the {act_dim} actions")
         self.loss_victim: Victim = self.victim
         """The victim as the inner and outer losses see it (see ``BattleConfig.victim_std``)."""
         if config.victim_std > 0:
@@ -176,6 +179,7 @@ class BattleRun:
                         target,
                         state_weights(weight_net, obs),
                         obs,
+                        cfg.loss_dims,
                     )
                 )
             metrics["attack/inner_loss"] = float(np.mean(losses))
@@ -191,6 +195,7 @@ class BattleRun:
                 obs,
                 cfg.eta,
                 self.generator,
+                cfg.loss_dims,
             )
         return metrics
 

@@ -6,6 +6,8 @@ in :mod:`battle.attacks.battle` reads like Algorithm 1 and the maths stays testa
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 
 from battle.agents.networks import TanhGaussianActor
@@ -37,10 +39,11 @@ def inner_update(
     target: ActionDistribution,
     weights: torch.Tensor,
     obs: torch.Tensor,
+    dims: Sequence[int] | None = None,
 ) -> float:
     """One Adam step of pi_alpha on the weighted KL to the intention policy (eq. 6)."""
     params: dict[str, torch.Tensor] = dict(adversary.net.named_parameters())
-    loss = inner_loss(adversary.net, params, weights, obs, victim, target, adversary.threat)
+    loss = inner_loss(adversary.net, params, weights, obs, victim, target, adversary.threat, dims)
     adversary.step(loss)
     return float(loss.detach())
 
@@ -54,6 +57,7 @@ def outer_update(
     obs: torch.Tensor,
     eta: float,
     generator: torch.Generator | None,
+    dims: Sequence[int] | None = None,
 ) -> float:
     """One Adam step of h_w along the meta-gradient of J through the lookahead (eqs. 7-9)."""
     target = intention_distribution(intention.actor, obs)
@@ -79,6 +83,7 @@ def outer_update(
         adversary.threat,
         eta,
         noise,
+        dims,
     )
     weight_opt.zero_grad(set_to_none=True)
     for name, param in weight_net.named_parameters():

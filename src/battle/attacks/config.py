@@ -56,6 +56,10 @@ class BattleConfig:
     > 0: they treat the victim as the deterministic policy it is at attack time, a Gaussian
     of this std around its mean action, so the KL is a scaled squared error of mean actions
     (the victim's own std, which never acts, and saturated pre-tanh means drop out)."""
+    loss_dims: tuple[int, ...] = ()
+    """Action dimensions the inner KL compares (empty: all, as in the paper). An analysis
+    option for targets that leave some actuators free, e.g. (0, 1, 2) for a Meta-World reach
+    target, which does not need the gripper (dimension 3) the intention policy moves at will."""
     expert_std: float = 0.1
     """Fixed std of the given expert intention's action distribution."""
     attack_eval_episodes: int = 10
@@ -65,6 +69,8 @@ class BattleConfig:
         for name in ("adversary_batch", "inner_every", "inner_updates", "outer_every"):
             if getattr(self, name) < 1:
                 raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if any(d < 0 for d in self.loss_dims) or len(set(self.loss_dims)) != len(self.loss_dims):
+            raise BattleError(f"loss_dims must be distinct and >= 0, got {list(self.loss_dims)}")
         if self.victim_std < 0:
             raise BattleError(f"victim_std must be >= 0, got {self.victim_std}")
         if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):

@@ -13,6 +13,8 @@ have no distribution of their own, are handled in action space: see :func:`polic
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 
 from battle.victims.base import ActionDistribution
@@ -32,8 +34,18 @@ def mean_action(dist: ActionDistribution) -> torch.Tensor:
     return torch.tanh(dist.loc) if dist.squashed else dist.loc
 
 
-def policy_kl(p: ActionDistribution, q: ActionDistribution) -> torch.Tensor:
-    """KL(p || q) per state for two action distributions.
+def select_dims(dist: ActionDistribution, dims: Sequence[int] | None) -> ActionDistribution:
+    """The marginal of a diagonal distribution on action dimensions ``dims`` (None: all)."""
+    if not dims:
+        return dist
+    index = list(dims)
+    return ActionDistribution(dist.loc[..., index], dist.scale[..., index], dist.squashed)
+
+
+def policy_kl(
+    p: ActionDistribution, q: ActionDistribution, dims: Sequence[int] | None = None
+) -> torch.Tensor:
+    """KL(p || q) per state for two action distributions (of their marginals on ``dims``).
 
     Two tanh-Gaussians: the exact KL of their pre-tanh Gaussians. When either side is a
     deterministic policy with a fixed std (``squashed=False``: a wrapped module, or a given
@@ -41,7 +53,10 @@ def policy_kl(p: ActionDistribution, q: ActionDistribution) -> torch.Tensor:
     actions, with the fixed std(s) of the deterministic side(s) standing in for a squashed
     side's: the KL is then a scaled squared error of mean actions, which stays bounded where
     a deterministic action sits at +-1 (a pre-tanh comparison would blow up there).
+    Both distributions are diagonal, so the KL of the marginals on ``dims`` is the sum of the
+    per-dimension KLs over ``dims``.
     """
+    p, q = select_dims(p, dims), select_dims(q, dims)
     if p.squashed and q.squashed:
         return gaussian_kl(p.loc, p.scale, q.loc, q.scale)
     scale_p = q.scale if p.squashed else p.scale

@@ -20,7 +20,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import torch
@@ -60,10 +60,14 @@ def inner_loss(
     victim: Victim,
     intention: ActionDistribution,
     threat: ThreatModel,
+    dims: Sequence[int] | None = None,
 ) -> torch.Tensor:
-    """Eq. 6: state-weighted KL between the perturbed victim and the intention policy."""
+    """Eq. 6: state-weighted KL between the perturbed victim and the intention policy.
+
+    ``dims``: the action dimensions compared (None: all, as in the paper).
+    """
     perturbed = threat.apply(obs, adversary_mean(adversary, params, obs))
-    kl = policy_kl(victim.distribution(perturbed), intention)
+    kl = policy_kl(victim.distribution(perturbed), intention, dims)
     return (weights * kl).mean()
 
 
@@ -99,9 +103,11 @@ def lookahead(
     intention: ActionDistribution,
     threat: ThreatModel,
     eta: float,
+    dims: Sequence[int] | None = None,
 ) -> Params:
     """Eq. 8: one SGD step of the adversary on the weighted inner loss (differentiable in w)."""
-    g = grad(inner_loss, argnums=1)(adversary, params, weights, obs, victim, intention, threat)
+    args = (weights, obs, victim, intention, threat, dims)
+    g = grad(inner_loss, argnums=1)(adversary, params, *args)
     return {k: params[k] - eta * g[k] for k in params}
 
 
@@ -118,12 +124,15 @@ def meta_gradient(
     threat: ThreatModel,
     eta: float,
     noise: OuterNoise,
+    dims: Sequence[int] | None = None,
 ) -> tuple[Params, torch.Tensor]:
-    """Eq. 9: ``grad_w J(alpha_hat(w))`` and the outer loss value."""
+    """Eq. 9: ``grad_w J(alpha_hat(w))`` and the outer loss value (``dims``: of the inner KL)."""
 
     def objective(wp: Params) -> tuple[torch.Tensor, torch.Tensor]:
         weights = normalise_weights(functional_call(weight_net, wp, (obs,)))
-        new_params = lookahead(adversary, adv_params, weights, obs, victim, intention, threat, eta)
+        new_params = lookahead(
+            adversary, adv_params, weights, obs, victim, intention, threat, eta, dims
+        )
         j = outer_loss(adversary, new_params, obs, victim, critic, temperature, threat, noise)
         return j, j.detach()
 

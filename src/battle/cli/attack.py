@@ -48,6 +48,9 @@ class AttackArgs:
     victim_std: float = -1.0
     """KL of the losses: 0 exact pre-tanh KL to the victim's own tanh-Gaussian; > 0 treat the
     victim as deterministic with this std (action-space KL); -1 keeps the preset's."""
+    loss_dims: str = ""
+    """Action dimensions the inner KL compares, e.g. 0-2 (empty: all; Meta-World's gripper is
+    dimension 3, which a reach target does not need)."""
     weighting: bool = True
     """Learn the weighting function h_w (off: the ablation without h_w)."""
     combined: bool = True
@@ -82,6 +85,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
         intention=args.intention,  # type: ignore[arg-type]
         intention_run=args.intention_run,
         victim_std=base.victim_std if args.victim_std < 0 else args.victim_std,
+        loss_dims=parse_dims(args.loss_dims),
         weighting=args.weighting,
         combined=args.combined,
     )
