@@ -10,14 +10,13 @@ Usage: OMP_NUM_THREADS=2 .venv/bin/python benchmarks/battle/cost.py
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from dataclasses import replace
 
 import numpy as np
 import torch
-
-import itertools
 
 from battle.agents import SAC, ReplayBuffer
 from battle.attacks.adversary import Adversary
