@@ -123,6 +123,12 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert code == 0 and "random" in figures and figures["attack"]["episodes"] == 1
     assert np.isfinite(figures["attack"]["mean_target_return"])
+    first = sorted((run / "snapshots").glob("step*"))[0]
+    step = str(int(first.name.removeprefix("step")))
+    code = main(["eval", str(run), "--snapshot", step, "--episodes", "1", "--no-random", "--json"])
+    assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1
+    code = main(["eval", str(run), "--snapshot", "999999", "--episodes", "1"])
+    assert code == 2 and "no snapshot at step 999999" in capsys.readouterr().err
     code = main(["eval", str(tmp_path / "missing")])
     assert code == 2 and "does not exist" in capsys.readouterr().err
 

@@ -127,6 +127,9 @@ class EvalRunArgs:
 
     run: str = ""
     """Run folder written by battle attack."""
+    snapshot: int = 0
+    """Evaluate the adversary saved at this env step (RUN/snapshots/, BATTLE runs; 0: the
+    final adversary)."""
     episodes: int = 20
     """Episodes to evaluate."""
     seed: int = 30_000
@@ -145,7 +148,16 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     if args.episodes < 1:
         raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
     seed_everything(args.seed)
-    scenario, victim, adversary = load_attack(Path(args.run))
+    run = Path(args.run)
+    checkpoint = None
+    if args.snapshot:
+        from battle.attacks.battle import SNAPSHOTS
+
+        checkpoint = run / SNAPSHOTS / f"step{args.snapshot:08d}"
+        if not checkpoint.is_dir():
+            saved = sorted(p.name for p in (run / SNAPSHOTS).glob("step*"))
+            raise BattleError(f"no snapshot at step {args.snapshot} in {run}; saved: {saved}")
+    scenario, victim, adversary = load_attack(run, checkpoint)
     report = evaluate_attack(scenario, victim, adversary, args.episodes, args.seed, args.progress)
     figures = report.summary()
     if args.random:
@@ -176,8 +188,8 @@ class DemoArgs:
 
     scenario: str = "opposite"
     """Scenario family of the demo."""
-    task: str = "drawer-open"
-    """Target task (the shipped drawer-close victim never opens the drawer by itself)."""
+    task: str = "door-lock"
+    """Target task (the shipped door-unlock victim never locks the door by itself)."""
     preset: str = "demo"
     """Attack preset (demo: sized for about 10-15 minutes on 2 CPU cores)."""
     episodes: int = 20
