@@ -127,10 +127,27 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     step = str(int(first.name.removeprefix("step")))
     code = main(["eval", str(run), "--snapshot", step, "--episodes", "1", "--no-random", "--json"])
     assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1
+    code = main(["eval", str(run), "--best", "--episodes", "1", "--no-random", "--json"])
+    assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["snapshot_step"] > 0
     code = main(["eval", str(run), "--snapshot", "999999", "--episodes", "1"])
     assert code == 2 and "no snapshot at step 999999" in capsys.readouterr().err
     code = main(["eval", str(tmp_path / "missing")])
     assert code == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_best_snapshot_is_the_best_evaluated_one_latest_on_ties(tmp_path: Path) -> None:
+    from battle.attacks.saved import best_snapshot
+
+    rows = [(1000, 0.2), (2000, 0.6), (3000, 0.6), (4000, 0.0), (5000, 1.0)]
+    with (tmp_path / "metrics.jsonl").open("w") as f:
+        for step, success in rows:
+            f.write(json.dumps({"step": step, "eval/attack_success": success}) + "\n")
+            f.write(json.dumps({"step": step, "attack/inner_loss": 1.0}) + "\n")
+    for step in (1000, 2000, 3000, 4000):  # no snapshot at 5000: not a candidate
+        (tmp_path / "snapshots" / f"step{step:08d}").mkdir(parents=True)
+    assert best_snapshot(tmp_path) == (3000, 0.6)
+    with pytest.raises(BattleError, match="no evaluated adversary snapshots"):
+        best_snapshot(tmp_path / "snapshots")
 
 
 def test_bad_attack_inputs_are_one_line_errors(capsys: pytest.CaptureFixture[str]) -> None:

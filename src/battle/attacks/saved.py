@@ -42,3 +42,27 @@ def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, An
     )
     adversary.load(ckpt)
     return scenario, victim, adversary
+
+
+def best_snapshot(run: Path) -> tuple[int, float]:
+    """Step and success of the adversary snapshot with the best in-training evaluation.
+
+    The in-training evaluations (``eval/attack_success`` in ``metrics.jsonl``, the headline
+    count) play the part of a validation set: their episodes use other env seeds than
+    ``battle eval``'s. Ties go to the latest step, so a run that never succeeded gives its
+    last snapshot.
+    """
+    from battle.attacks.battle import SNAPSHOTS
+    from battle.utils.logging import read_metrics
+
+    rows = read_metrics(run / "metrics.jsonl") if (run / "metrics.jsonl").is_file() else []
+    scored = [
+        (float(r["eval/attack_success"]), int(r["step"]))
+        for r in rows
+        if r.get("eval/attack_success") is not None
+        and (run / SNAPSHOTS / f"step{int(r['step']):08d}").is_dir()
+    ]
+    if not scored:
+        raise BattleError(f"{run} has no evaluated adversary snapshots (a BATTLE run saves them)")
+    success, step = max(scored)
+    return step, success

@@ -8,7 +8,7 @@ from typing import Any
 
 from battle.attacks.base import RandomAttack, attacked_policy, evaluate_attack
 from battle.attacks.battle import BattleConfig, battle_preset, train_battle
-from battle.attacks.saved import load_attack
+from battle.attacks.saved import best_snapshot, load_attack
 from battle.attacks.threat import ThreatModel, parse_dims
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
@@ -130,6 +130,9 @@ class EvalRunArgs:
     snapshot: int = 0
     """Evaluate the adversary saved at this env step (RUN/snapshots/, BATTLE runs; 0: the
     final adversary)."""
+    best: bool = False
+    """Evaluate the snapshot with the best in-training success instead (those evaluations
+    used other env seeds, so they act as a validation set; ties go to the latest step)."""
     episodes: int = 20
     """Episodes to evaluate."""
     seed: int = 30_000
@@ -149,17 +152,23 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
         raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
     seed_everything(args.seed)
     run = Path(args.run)
-    checkpoint = None
-    if args.snapshot:
+    checkpoint, chosen = None, args.snapshot
+    if args.best:
+        if args.snapshot:
+            raise BattleError("give --snapshot or --best, not both")
+        chosen = best_snapshot(run)[0]
+    if chosen:
         from battle.attacks.battle import SNAPSHOTS
 
-        checkpoint = run / SNAPSHOTS / f"step{args.snapshot:08d}"
+        checkpoint = run / SNAPSHOTS / f"step{chosen:08d}"
         if not checkpoint.is_dir():
             saved = sorted(p.name for p in (run / SNAPSHOTS).glob("step*"))
-            raise BattleError(f"no snapshot at step {args.snapshot} in {run}; saved: {saved}")
+            raise BattleError(f"no snapshot at step {chosen} in {run}; saved: {saved}")
     scenario, victim, adversary = load_attack(run, checkpoint)
     report = evaluate_attack(scenario, victim, adversary, args.episodes, args.seed, args.progress)
     figures = report.summary()
+    if chosen:
+        figures["snapshot_step"] = chosen
     if args.random:
         rnd = RandomAttack(adversary.threat, victim.obs_dim, seed=args.seed)
         figures["random"] = evaluate_attack(
