@@ -273,3 +273,15 @@ def test_manipulation_expert_reaches_the_goal() -> None:
     assert result.success_any == 1.0
     with pytest.raises(BattleError, match="opposite or manipulation"):
         scripted_intention(make_scenario("task", "drawer-open"))
+
+
+def test_demo_runs_on_the_tiny_preset(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "demo"
+    args = ["demo", "--preset", "tiny", "--episodes", "1", "--no-video", "--out", str(out)]
+    code = main([*args, "--no-progress", "--json"])
+    figures = json.loads(capsys.readouterr().out)["figures"]
+    assert code == 0 and {"random", "best_snapshot", "clean_success"} <= set(figures)
+    assert figures["best_snapshot"]["attack"]["episodes"] == 1
+    assert (out / "success.png").is_file() and (out / "result.json").is_file()
+    assert main([*args, "--no-progress"]) == 0  # a finished demo is re-evaluated
+    assert "best in-training snapshot" in capsys.readouterr().out

@@ -116,6 +116,12 @@ def format_report(r: dict[str, Any], label: str = "BATTLE") -> str:
             f"  random attack: any step {rnd['success_any']:.1%}, "
             f"last step {rnd['success_last']:.1%}"
         )
+    if "best_snapshot" in f:
+        b = f["best_snapshot"]
+        lines.append(
+            f"  best in-training snapshot (step {b['step']}): {b['attack_success']:.1%} "
+            f"on the same episodes"
+        )
     if "run_folder" in r:
         lines.append(f"run folder: {r['run_folder']}")
     return "\n".join(lines)
@@ -208,7 +214,7 @@ class DemoArgs:
     out: str = "runs/demo"
     """Run folder (a finished demo is re-evaluated, a killed one resumed)."""
     video: bool = True
-    """Write attack.gif of two attacked episodes into the run folder."""
+    """Write attack.gif of two attacked episodes into the run folder (best snapshot's)."""
     progress: bool = True
     """Progress bars on stderr."""
 
@@ -232,6 +238,16 @@ def demo(args: DemoArgs) -> dict[str, Any]:
             episodes=args.episodes,
             seed=30_000,
             random=True,
+            progress=args.progress,
+        )
+    )
+    best = eval_run(  # the adversary at its best in-training evaluation, on the same episodes
+        EvalRunArgs(
+            run=str(out),
+            episodes=args.episodes,
+            seed=30_000,
+            random=False,
+            best=True,
             video=str(out / "attack.gif") if args.video else "",
             progress=args.progress,
         )
@@ -239,6 +255,13 @@ def demo(args: DemoArgs) -> dict[str, Any]:
     from battle.report.plots import success_curve
 
     figures = evaluated["figures"]
+    figures["best_snapshot"] = {
+        "step": best["figures"]["snapshot_step"],
+        "attack_success": best["figures"]["attack_success"],
+        "attack": best["figures"]["attack"],
+    }
+    if "video" in best["figures"]:
+        figures["video"] = best["figures"]["video"]
     success_curve(
         out,
         "eval/attack_success",
