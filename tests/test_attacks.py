@@ -83,6 +83,7 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
     longer = replace(config, pebble=replace(config.pebble, total_steps=360, max_feedback=40))
     resumed = train_battle(scenario, longer, tmp_path / "a")
     assert resumed["labels"] == 40
+    assert resumed["wall_clock_s"] >= first["wall_clock_s"]  # wall-clock summed over both
     with pytest.raises(BattleError, match="cannot resume"):
         train_battle(scenario, replace(config, adversary_lr=1e-2), tmp_path / "a")
 

@@ -79,6 +79,9 @@ class BattleRun:
 
             self.state = read_json(ckpt / "state.json")
         start = int(self.state["step"])
+        self.elapsed_before = float(self.state.get("elapsed_s", 0.0))
+        """Wall-clock seconds of earlier invocations, up to the checkpoint resumed from."""
+        self.started = time.time()
         rng = seed_everything(pc.seed)
         self.rng = np.random.default_rng([pc.seed, start]) if start else rng
         self.device = resolve_device(pc.device)
@@ -294,6 +297,7 @@ class BattleRun:
             from battle.utils.checkpoint import save_weights
 
             save_weights(folder / "weighting.safetensors", self.weight_net)
+            self.state["elapsed_s"] = self.elapsed_before + time.time() - self.started
             write_json(folder / "state.json", self.state)
 
         save_checkpoint(self.out_dir, write)
@@ -342,7 +346,7 @@ def train_battle(
         )
     finally:
         run.close()
-    wall = round(time.time() - started, 1)
+    wall = round(run.elapsed_before + time.time() - started, 1)  # summed over invocations
     summary = {
         "method": "battle",
         "scenario": scenario.name,

@@ -8,6 +8,7 @@ terminate early; a task's success is a per-step predicate of the simulator state
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Callable
 from typing import Any
@@ -107,6 +108,9 @@ def make_metaworld_env(
     kwargs: dict[str, Any] = {"env_name": f"{name}-v3", "seed": seed}
     if render_mode is not None:
         kwargs.update(render_mode=render_mode, camera_name=camera_name, width=width, height=height)
+        # headless machines have no window system: render off-screen through EGL unless the
+        # user chose a backend (MuJoCo's renderer reads MUJOCO_GL when it opens its context)
+        os.environ.setdefault("MUJOCO_GL", "egl")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         import metaworld  # noqa: F401  (registers the Meta-World/* ids)
