@@ -44,6 +44,17 @@ def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, An
     return scenario, victim, adversary
 
 
+def snapshot_folder(run: Path, step: int) -> Path:
+    """The adversary snapshot a BATTLE run saved at its evaluation of ``step``."""
+    from battle.attacks.battle import SNAPSHOTS
+
+    folder = run / SNAPSHOTS / f"step{step:08d}"
+    if not folder.is_dir():
+        saved = sorted(p.name for p in (run / SNAPSHOTS).glob("step*"))
+        raise BattleError(f"no snapshot at step {step} in {run}; saved: {saved}")
+    return folder
+
+
 def best_snapshot(run: Path) -> tuple[int, float]:
     """Step and success of the adversary snapshot with the best in-training evaluation.
 

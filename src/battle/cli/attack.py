@@ -8,7 +8,7 @@ from typing import Any
 
 from battle.attacks.base import RandomAttack, attacked_policy, evaluate_attack
 from battle.attacks.battle import BattleConfig, battle_preset, train_battle
-from battle.attacks.saved import best_snapshot, load_attack
+from battle.attacks.saved import best_snapshot, load_attack, snapshot_folder
 from battle.attacks.threat import ThreatModel, parse_dims
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
@@ -164,12 +164,7 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
             raise BattleError("give --snapshot or --best, not both")
         chosen = best_snapshot(run)[0]
     if chosen:
-        from battle.attacks.battle import SNAPSHOTS
-
-        checkpoint = run / SNAPSHOTS / f"step{chosen:08d}"
-        if not checkpoint.is_dir():
-            saved = sorted(p.name for p in (run / SNAPSHOTS).glob("step*"))
-            raise BattleError(f"no snapshot at step {chosen} in {run}; saved: {saved}")
+        checkpoint = snapshot_folder(run, chosen)
     scenario, victim, adversary = load_attack(run, checkpoint)
     report = evaluate_attack(scenario, victim, adversary, args.episodes, args.seed, args.progress)
     figures = report.summary()
