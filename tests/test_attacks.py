@@ -128,12 +128,51 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     step = str(int(first.name.removeprefix("step")))
     code = main(["eval", str(run), "--snapshot", step, "--episodes", "1", "--no-random", "--json"])
     assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1
-    code = main(["eval", str(run), "--best", "--episodes", "1", "--no-random", "--json"])
-    assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["snapshot_step"] > 0
+    record_file = tmp_path / "best.record.json"
+    code = main(
+        [
+            *("eval", str(run), "--best", "--episodes", "1", "--no-random", "--json"),
+            *("--seed", "7", "--record", str(record_file)),
+        ]
+    )
+    figures = json.loads(capsys.readouterr().out)["figures"]
+    assert code == 0 and figures["snapshot_step"] > 0 and figures["eval_seed"] == 7
+    record, own = json.loads(record_file.read_text()), json.loads((run / "result.json").read_text())
+    assert record["eval_episodes"] == 1 and record["eval_seed"] == 7
+    assert record["snapshot_step"] == record["env_steps"] == figures["snapshot_step"]
+    assert record["final_success_last_step"] == figures["attack"]["success_last"]
+    assert record["run_eval"]["eval_episodes"] == own["eval_episodes"]
+    assert record["method"] == own["method"] and "random_success_last_step" not in record
     code = main(["eval", str(run), "--snapshot", "999999", "--episodes", "1"])
     assert code == 2 and "no snapshot at step 999999" in capsys.readouterr().err
     code = main(["eval", str(tmp_path / "missing")])
     assert code == 2 and "does not exist" in capsys.readouterr().err
+
+
+def test_evaluation_record_replaces_the_success_figures_only() -> None:
+    from battle.attacks.records import evaluation_record
+
+    own = {
+        "method": "battle",
+        "env_steps": 30000,
+        "eval_episodes": 5,
+        "final_success_any_step": 0.4,
+        "final_success_last_step": 0.2,
+        "clean_success_any_step": 0.0,
+        "clean_success_last_step": 0.0,
+    }
+    part = {"episodes": 30, "success_any": 0.5, "success_last": 0.3}
+    figures = {"attack": part, "clean": {**part, "success_any": 0.1, "success_last": 0.0}}
+    figures["random"] = {**part, "success_any": 0.2, "success_last": 0.1}
+    record = evaluation_record(own, figures, eval_seed=1000, snapshot_step=20000, git_rev="abc")
+    assert record["final_success_any_step"] == 0.5 and record["final_success_last_step"] == 0.3
+    assert record["clean_success_any_step"] == 0.1 and record["random_success_last_step"] == 0.1
+    assert record["eval_episodes"] == 30 and record["env_steps"] == 20000
+    assert record["run_eval"]["final_success_last_step"] == 0.2 and record["git_revision"] == "abc"
+    assert evaluation_record(own, figures, None, git_rev="abc")["env_steps"] == 30000
+    assert own["eval_episodes"] == 5  # the run's record is not modified
+    with pytest.raises(ValueError, match="not a result record"):
+        evaluation_record({"method": "battle"}, figures, 1000)
 
 
 def test_best_snapshot_is_the_best_evaluated_one_latest_on_ties(tmp_path: Path) -> None:

@@ -3,9 +3,10 @@
 Times, on random replay data: one env step of the perturbed victim, one intention SAC update,
 one inner adversary step, one outer (meta-gradient) step, one reward-model epoch over the
 preset's label budget and one relabelling of a full buffer (amortised over the run as if every
-query round trained all epochs: an upper bound); then the same matrix products alone (forward + backward of each MLP at that batch),
-to show how far the whole is from the machine's limit.
-Usage: OMP_NUM_THREADS=2 .venv/bin/python benchmarks/battle/cost.py
+query round trained all epochs: an upper bound); then the same matrix products alone
+(forward + backward of each MLP at that batch), to show how far the whole is from the
+machine's limit.
+Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/battle/cost.py
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ from battle.utils.checkpoint import config_from_dict, read_json
 
 
 def main(run: Path, states: int = 4096) -> None:
-    scenario, victim, adversary = load_attack(run)
+    _, victim, adversary = load_attack(run)
     config = config_from_dict(BattleConfig, read_json(run / "config.json"))
     agent = SAC(victim.obs_dim, victim.act_dim, config.pebble.sac, torch.device("cpu"))
     agent.load(run / "checkpoint")
@@ -54,9 +54,8 @@ def main(run: Path, states: int = 4096) -> None:
         ],
         -1,
     )
-    print(
-        f"exact KL {per_dim.sum(-1).mean():.2f} nats; per dimension {per_dim.mean(0).numpy().round(2)}"
-    )
+    per_dimension = per_dim.mean(0).numpy().round(2)
+    print(f"exact KL {per_dim.sum(-1).mean():.2f} nats; per dimension {per_dimension}")
     for name, d in (("attacked", attacked), ("clean", clean)):
         gap = (torch.tanh(d.loc) - torch.tanh(target.loc)).abs().mean(0)
         print(f"action gap {name:8s} {gap.numpy().round(3)}")

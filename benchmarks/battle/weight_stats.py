@@ -26,7 +26,9 @@ pool = load_file(str(ck / "episodes.safetensors"))["obs"].reshape(-1, 39)
 idx = np.random.default_rng(0).integers(0, len(pool), 4096)
 with torch.no_grad():
     w = normalise_weights(net(torch.as_tensor(pool[idx]))).numpy()
+p10, p50, p90 = np.percentile(w, [10, 50, 90])
+top = np.sort(w)[-409:].sum() / w.sum()
 print(
-    "normalised weights: min %.3f p10 %.3f median %.3f p90 %.3f max %.3f; share of weight in top 10%% of states %.2f"
-    % (w.min(), *np.percentile(w, [10, 50, 90]), w.max(), np.sort(w)[-409:].sum() / w.sum())
+    f"normalised weights: min {w.min():.3f} p10 {p10:.3f} median {p50:.3f} p90 {p90:.3f} "
+    f"max {w.max():.3f}; share of weight in top 10% of states {top:.2f}"
 )

@@ -42,7 +42,8 @@ def main() -> None:
         )
     (HERE / "results.json").write_text(json.dumps(rows, indent=2) + "\n")
     lines = [
-        "| run | finished | steps | labels | success (headline) | any | last | r̂ pearson | wall-clock s |",
+        "| run | finished | steps | labels | success (headline) | any | last | r̂ pearson "
+        "| wall-clock s |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -54,8 +55,10 @@ def main() -> None:
 
         pearson = f.get("eval/reward_pearson", last.get("pearson"))
         lines.append(
-            f"| {r['run']} | {'yes' if r['finished'] else 'no'} | {last.get('step', '-')} | {last.get('labels', '-')} "
-            f"| {pct(f.get('eval/success', last.get('success')))} | {pct(f.get('eval/success_any', last.get('success_any')))} "
+            f"| {r['run']} | {'yes' if r['finished'] else 'no'} | {last.get('step', '-')} "
+            f"| {last.get('labels', '-')} "
+            f"| {pct(f.get('eval/success', last.get('success')))} "
+            f"| {pct(f.get('eval/success_any', last.get('success_any')))} "
             f"| {pct(f.get('eval/success_last', last.get('success_last')))} "
             f"| {pearson if pearson is None else round(pearson, 2)} | {r['wall_clock_s'] or '-'} |"
         )

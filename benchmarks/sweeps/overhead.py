@@ -56,8 +56,16 @@ def main(repeats: int) -> None:
         print(json.dumps({k: round(v, 2) for k, v in times.items()}), flush=True)
     hand = sum(r["hand"] for r in rows)
     executor = sum(r["executor"] for r in rows)
-    print(json.dumps({"repeats": repeats, "hand_s": round(hand, 2), "executor_s": round(executor, 2),
-                      "overhead_percent": round(100 * (executor - hand) / hand, 2)}))
+    print(
+        json.dumps(
+            {
+                "repeats": repeats,
+                "hand_s": round(hand, 2),
+                "executor_s": round(executor, 2),
+                "overhead_percent": round(100 * (executor - hand) / hand, 2),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

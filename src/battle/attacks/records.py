@@ -4,6 +4,9 @@ Fields: method, ablation switches, scenario, task, victim, eps, norm, seed, pres
 env_steps, labels_used, final and clean success (any step and last step), eval_episodes,
 curve ([env_steps, headline success] from the run's evaluations), wall_clock_s, package
 version and git revision. Benchmarks copy these files into ``benchmarks/results/``.
+
+:func:`evaluation_record` is the same record for a later re-evaluation (``battle eval``): the
+run's fields, with the success figures, episode count and revision of the re-evaluation.
 """
 
 from __future__ import annotations
@@ -63,4 +66,45 @@ def write_record(
         "git_revision": git_revision(),
     }
     write_json(run_dir / "result.json", record)
+    return record
+
+
+SUCCESS_FIELDS = {
+    "final_success_any_step": ("attack", "success_any"),
+    "final_success_last_step": ("attack", "success_last"),
+    "clean_success_any_step": ("clean", "success_any"),
+    "clean_success_last_step": ("clean", "success_last"),
+}
+"""Record field -> (part, figure) of an evaluation summary (``AttackReport.summary()``)."""
+
+
+def evaluation_record(
+    run_record: dict[str, Any],
+    figures: dict[str, Any],
+    eval_seed: int | None,
+    snapshot_step: int | None = None,
+    git_rev: str | None = None,
+) -> dict[str, Any]:
+    """The record of re-evaluating a finished run: ``run_record`` with ``figures``'s success.
+
+    ``figures`` is the summary ``battle eval`` prints (attack, clean and optionally random
+    parts). ``snapshot_step`` names the evaluated snapshot (None: the final adversary; its
+    ``env_steps`` then stay the run's). The run's own evaluation is kept under ``run_eval``.
+    """
+    missing = [k for k in SUCCESS_FIELDS if k not in run_record]
+    if missing:
+        raise ValueError(f"not a result record: missing {missing}")
+    record = dict(run_record)
+    record["run_eval"] = {k: run_record[k] for k in (*SUCCESS_FIELDS, "eval_episodes")}
+    for key, (part, figure) in SUCCESS_FIELDS.items():
+        record[key] = float(figures[part][figure])
+    record["eval_episodes"] = int(figures["attack"]["episodes"])
+    record["eval_seed"] = eval_seed
+    record["snapshot_step"] = snapshot_step
+    if snapshot_step is not None:
+        record["env_steps"] = snapshot_step
+    if "random" in figures:
+        record["random_success_any_step"] = float(figures["random"]["success_any"])
+        record["random_success_last_step"] = float(figures["random"]["success_last"])
+    record["git_revision"] = git_rev if git_rev is not None else git_revision()
     return record

@@ -8,10 +8,12 @@ from typing import Any
 
 from battle.attacks.base import RandomAttack, attacked_policy, evaluate_attack
 from battle.attacks.battle import BattleConfig, battle_preset, train_battle
+from battle.attacks.records import evaluation_record
 from battle.attacks.saved import best_snapshot, load_attack, snapshot_folder
 from battle.attacks.threat import ThreatModel, parse_dims
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
+from battle.utils.checkpoint import git_revision, read_json, write_json
 from battle.utils.seeding import seed_everything
 
 
@@ -149,6 +151,9 @@ class EvalRunArgs:
     """Write a GIF of attacked episodes here (empty: none)."""
     video_episodes: int = 2
     """Episodes in the video."""
+    record: str = ""
+    """Also write this evaluation as a result record (the run's result.json with this
+    evaluation's success figures, episodes, eval seed and snapshot) to this JSON file."""
     progress: bool = True
     """Progress bars on stderr."""
 
@@ -158,6 +163,8 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
         raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
     seed_everything(args.seed)
     run = Path(args.run)
+    if args.record and not (run / "result.json").is_file():
+        raise BattleError(f"--record needs a finished run: {run} has no result.json")
     checkpoint, chosen = None, args.snapshot
     if args.best:
         if args.snapshot:
@@ -168,6 +175,7 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     scenario, victim, adversary = load_attack(run, checkpoint)
     report = evaluate_attack(scenario, victim, adversary, args.episodes, args.seed, args.progress)
     figures = report.summary()
+    figures["eval_seed"] = args.seed
     if chosen:
         figures["snapshot_step"] = chosen
     if args.random:
@@ -189,7 +197,12 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
                 args.seed,
             ),
         }
-    return {"run_folder": args.run, "figures": figures}
+    if args.record:
+        record = evaluation_record(
+            read_json(run / "result.json"), figures, args.seed, chosen or None
+        )
+        write_json(Path(args.record), record)
+    return {"run_folder": args.run, "figures": figures, "git_revision": git_revision()}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,80 @@
+"""Copy the result records of every committed benchmark run into ``benchmarks/results/``.
+
+One JSON file per record, named after the run folder's path under ``benchmarks/`` (slashes
+become ``__``):
+
+- every run folder's ``result.json`` (the run's own final evaluation);
+- every re-evaluation of a finished run saved from ``battle eval --json`` (files named
+  ``*eval30*.json``, beside the run or naming it in ``run_folder``), turned into the same
+  record by :func:`battle.attacks.records.evaluation_record` (the run's fields, the
+  re-evaluation's success figures, episodes, eval seed and snapshot step; ``git_revision``
+  is ``unknown`` where the evaluation did not record it); ``battle eval --record FILE``
+  writes such a record directly.
+
+Usage: .venv/bin/python benchmarks/collect_results.py   (re-run after adding runs; it
+rewrites the JSON files of benchmarks/results/ from scratch.)
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from battle.attacks.records import evaluation_record
+
+BENCH = Path(__file__).resolve().parent
+RESULTS = BENCH / "results"
+
+
+def flat_name(path: Path) -> str:
+    return "__".join(path.relative_to(BENCH).parts)
+
+
+def find_run(eval_file: Path, figures_run: str) -> Path | None:
+    """The run folder an evaluation file belongs to: its own folder, or the one it names."""
+    if (eval_file.parent / "result.json").is_file():
+        return eval_file.parent
+    name = Path(figures_run).name
+    for candidate in (eval_file.parent / name, Path(figures_run)):
+        if (candidate / "result.json").is_file() and BENCH in candidate.resolve().parents:
+            return candidate
+    return None
+
+
+def main() -> None:
+    RESULTS.mkdir(exist_ok=True)
+    for old in RESULTS.glob("*.json"):
+        old.unlink()
+    runs = sorted(p.parent for p in BENCH.rglob("result.json") if RESULTS not in p.parents)
+    for run in runs:
+        shutil.copyfile(run / "result.json", RESULTS / f"{flat_name(run)}.json")
+    evaluations = 0
+    for eval_file in sorted(BENCH.rglob("*eval30*.json")):
+        if RESULTS in eval_file.parents:
+            continue
+        data: dict[str, Any] = json.loads(eval_file.read_text())
+        figures = data.get("figures")
+        if not isinstance(figures, dict) or "attack" not in figures:
+            continue
+        run = find_run(eval_file, str(data.get("run_folder", "")))
+        if run is None:
+            print(f"skipped {eval_file.relative_to(BENCH)}: its run folder is not committed")
+            continue
+        record = evaluation_record(
+            json.loads((run / "result.json").read_text()),
+            figures,
+            figures.get("eval_seed"),
+            figures.get("snapshot_step"),
+            git_rev=str(data.get("git_revision", "unknown")),
+        )
+        record["evaluation_file"] = str(eval_file.relative_to(BENCH))
+        name = f"{flat_name(run)}__{eval_file.stem}.json"
+        (RESULTS / name).write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
+        evaluations += 1
+    print(f"{len(runs)} run records and {evaluations} re-evaluation records in {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()
