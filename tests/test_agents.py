@@ -61,6 +61,33 @@ def test_buffer_ring_and_sample_shapes(rng: np.random.Generator) -> None:
         ReplayBuffer(3, 2, 4).sample(1, rng, torch.device("cpu"))
 
 
+def test_replay_buffer_save_load_keeps_order_extras_and_newest(tmp_path: Path) -> None:
+    buf = ReplayBuffer(3, 2, capacity=4)
+    for i in range(6):  # wraps: slots hold transitions 4, 5, 2, 3
+        buf.add(np.full(3, i), np.full(2, -i), float(i), np.full(3, i + 1), terminated=i == 5)
+    extra = buf.rew[:, None] * 10  # a per-slot array indexed like the buffer
+    buf.save(tmp_path / "replay.safetensors", {"extra": extra})
+    bigger = ReplayBuffer(3, 2, capacity=10)
+    rows = bigger.load(tmp_path / "replay.safetensors")
+    assert len(bigger) == 4 and bigger.pos == 4 and not bigger.full
+    np.testing.assert_array_equal(bigger.rew[:4], [2, 3, 4, 5])  # oldest first
+    np.testing.assert_array_equal(bigger.not_done[:4], [1, 1, 1, 0])
+    np.testing.assert_array_equal(bigger.next_obs[:4, 0], [3, 4, 5, 6])
+    np.testing.assert_array_equal(rows["extra"][:, 0], [20, 30, 40, 50])
+    smaller = ReplayBuffer(3, 2, capacity=2)
+    rows = smaller.load(tmp_path / "replay.safetensors")
+    assert len(smaller) == 2 and smaller.full and smaller.pos == 0
+    np.testing.assert_array_equal(smaller.rew, [4, 5])  # the newest kept
+    np.testing.assert_array_equal(rows["extra"][:, 0], [40, 50])
+    with pytest.raises(BattleError, match="holds obs"):
+        ReplayBuffer(4, 2, 4).load(tmp_path / "replay.safetensors")
+    (tmp_path / "bad.safetensors").write_bytes(b"not a file")
+    with pytest.raises(BattleError, match="corrupt replay buffer"):
+        buf.load(tmp_path / "bad.safetensors")
+    with pytest.raises(ValueError, match="one row per slot"):
+        buf.save(tmp_path / "x.safetensors", {"extra": extra[:2]})
+
+
 def test_sac_update_shapes_and_metrics(rng: np.random.Generator) -> None:
     agent = SAC(6, 2, TINY, torch.device("cpu"), torch.Generator().manual_seed(0))
     buf = ReplayBuffer(6, 2, 100)

@@ -79,8 +79,19 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
     wb = load_file(str(tmp_path / "b" / "checkpoint" / "adversary.safetensors"))
     for k in wa:
         torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=0)
-    # resuming a finished run with a longer budget continues from its labels and step
+    # the checkpoint keeps the replay buffer, so a resumed run starts with its data
+    from battle.attacks.battle import BattleRun
+
     longer = replace(config, pebble=replace(config.pebble, total_steps=360, max_feedback=40))
+    reopened = BattleRun(scenario, longer, tmp_path / "a")
+    steps = min(config.pebble.buffer_size, config.pebble.total_steps)
+    assert len(reopened.learner.buffer) == steps and reopened.learner.buffer.capacity == 360
+    assert (
+        reopened.learner.buffer.obs[steps - 1].any()
+        and not reopened.learner.buffer.obs[steps:].any()
+    )
+    reopened.learner.close()
+    # resuming a finished run with a longer budget continues from its labels and step
     resumed = train_battle(scenario, longer, tmp_path / "a")
     assert resumed["labels"] == 40
     assert resumed["wall_clock_s"] >= first["wall_clock_s"]  # wall-clock summed over both

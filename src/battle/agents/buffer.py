@@ -1,11 +1,26 @@
-"""A fixed-capacity replay buffer in numpy, sampled with an explicit generator."""
+"""A fixed-capacity replay buffer in numpy, sampled with an explicit generator.
+
+:meth:`ReplayBuffer.save` writes the stored transitions (oldest first) as safetensors, with
+any per-slot arrays that belong beside them; :meth:`ReplayBuffer.load` reads them into a
+buffer of any capacity (the newest transitions are kept when it is smaller), so a resumed run
+keeps its data.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import torch
+from safetensors import SafetensorError
+from safetensors.numpy import load_file, save_file
+
+from battle.errors import BattleError
+
+FIELDS = ("obs", "act", "rew", "next_obs", "not_done")
+"""The transition arrays a buffer file holds; other names in it are per-slot extras."""
 
 
 class Batch(NamedTuple):
@@ -65,3 +80,45 @@ class ReplayBuffer:
             return torch.as_tensor(x[idx], device=device)
 
         return Batch(t(self.obs), t(self.act), t(self.rew), t(self.next_obs), t(self.not_done))
+
+    def chronological(self) -> np.ndarray:
+        """Buffer slots from the oldest transition to the newest."""
+        if not self.full:
+            return np.arange(self.pos)
+        return (self.pos + np.arange(self.capacity)) % self.capacity
+
+    def save(self, path: Path, extras: Mapping[str, np.ndarray] | None = None) -> None:
+        """Write the transitions (oldest first) and per-slot ``extras`` (indexed like them)."""
+        order = self.chronological()
+        arrays = {name: np.ascontiguousarray(getattr(self, name)[order]) for name in FIELDS}
+        for name, values in (extras or {}).items():
+            if name in FIELDS or len(values) != self.capacity:
+                raise ValueError(f"extra {name!r} must be a new name with one row per slot")
+            arrays[name] = np.ascontiguousarray(values[order])
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        save_file(arrays, str(tmp))
+        tmp.replace(path)
+
+    def load(self, path: Path) -> dict[str, np.ndarray]:
+        """Read what :meth:`save` wrote; returns the extras, row ``i`` for slot ``i``."""
+        try:
+            arrays = load_file(str(path))
+        except (SafetensorError, OSError, ValueError) as exc:
+            raise BattleError(f"corrupt replay buffer file {path}: {exc}") from None
+        missing = [name for name in FIELDS if name not in arrays]
+        if missing:
+            raise BattleError(f"replay buffer file {path} lacks {missing}")
+        if arrays["obs"].shape[1:] != self.obs.shape[1:] or (
+            arrays["act"].shape[1:] != self.act.shape[1:]
+        ):
+            held = f"obs {arrays['obs'].shape[1:]} / act {arrays['act'].shape[1:]}"
+            raise BattleError(
+                f"replay buffer file {path} holds {held}, "
+                f"this buffer obs {self.obs.shape[1:]} / act {self.act.shape[1:]}"
+            )
+        keep = min(len(arrays["obs"]), self.capacity)
+        for name in FIELDS:
+            getattr(self, name)[:keep] = arrays[name][len(arrays[name]) - keep :]
+        self.pos, self.full = keep % self.capacity, keep == self.capacity
+        return {k: v[len(v) - keep :] for k, v in arrays.items() if k not in FIELDS}

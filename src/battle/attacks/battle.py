@@ -126,6 +126,7 @@ class BattleRun:
         self.weight_opt = torch.optim.Adam(self.weight_net.parameters(), lr=config.weight_lr)
         self.expert = None
         self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), dtype=np.float32)
+        self.learner.slot_arrays["expert_actions"] = self.expert_actions
         if config.intention == "expert":
             self.expert = scripted_intention(scenario)
         self.learns_intention = config.intention in ("pebble", "none")

@@ -45,6 +45,7 @@ class IntentionLearner:
     """SAC + replay buffer + PEBBLE: the intention policy learned from preferences."""
 
     STATE_FILE = "intention_state.json"
+    REPLAY_FILE = "replay.safetensors"
 
     def __init__(
         self,
@@ -64,8 +65,11 @@ class IntentionLearner:
         self.buffer = ReplayBuffer(obs_dim, act_dim, min(config.buffer_size, config.total_steps))
         self.agent_actions: np.ndarray | None = None
         """The agent's own actions per buffer slot, when they differ from the executed ones."""
+        self.slot_arrays: dict[str, np.ndarray] = {}
+        """Per-slot arrays saved and restored with the buffer (callers may add their own)."""
         if agent_act_dim is not None:
             self.agent_actions = np.zeros((self.buffer.capacity, agent_act_dim), np.float32)
+            self.slot_arrays["agent_actions"] = self.agent_actions
         self.labels_reloaded = len(self.pebble.labels)
         """Queries found in the run folder's label store when the learner was built."""
         self.queried = False
@@ -153,17 +157,25 @@ class IntentionLearner:
         return {f"sac/{k}": v for k, v in metrics.items()}
 
     def save(self, folder: Path) -> None:
-        """Write SAC, the reward model, the query pool and small state into ``folder``."""
+        """Write SAC, the reward model, the query pool, the replay buffer and small state."""
         folder.mkdir(parents=True, exist_ok=True)
         self.agent.save(folder)
         self.pebble.save(folder)
+        self.buffer.save(folder / self.REPLAY_FILE, self.slot_arrays)
         write_json(folder / self.STATE_FILE, {"sac_updates": self.agent.updates})
 
     def load(self, folder: Path) -> None:
-        """Read what :meth:`save` wrote; labels newer than it are trained on at the next step."""
+        """Read what :meth:`save` wrote; labels newer than it are trained on at the next step.
+
+        Checkpoints written before the buffer was saved resume with an empty buffer.
+        """
         self.agent.load(folder)
         self.pebble.load(folder)
         self.agent.updates = int(read_json(folder / self.STATE_FILE)["sac_updates"])
+        if (folder / self.REPLAY_FILE).is_file():
+            for name, rows in self.buffer.load(folder / self.REPLAY_FILE).items():
+                if name in self.slot_arrays:
+                    self.slot_arrays[name][: len(rows)] = rows
         self._synced = False
 
     def close(self) -> None:
