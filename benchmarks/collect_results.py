@@ -8,8 +8,8 @@ become ``__``):
   ``*eval30*.json``, beside the run or naming it in ``run_folder``), turned into the same
   record by :func:`battle.attacks.records.evaluation_record` (the run's fields, the
   re-evaluation's success figures, episodes, eval seed and snapshot step; ``git_revision``
-  is ``unknown`` where the evaluation did not record it); ``battle eval --record FILE``
-  writes such a record directly.
+  is ``unknown`` where the evaluation did not record it); where ``battle eval --record``
+  wrote that record beside the run (``record-<name>.json``), it is copied instead.
 
 Usage: .venv/bin/python benchmarks/collect_results.py   (re-run after adding runs; it
 rewrites the JSON files of benchmarks/results/ from scratch.)
@@ -51,8 +51,17 @@ def main() -> None:
     for run in runs:
         shutil.copyfile(run / "result.json", RESULTS / f"{flat_name(run)}.json")
     evaluations = 0
+    for record_file in sorted(BENCH.rglob("record-*.json")):  # from battle eval --record
+        if RESULTS in record_file.parents or not (record_file.parent / "result.json").is_file():
+            continue
+        stem = record_file.stem.removeprefix("record-")
+        shutil.copyfile(record_file, RESULTS / f"{flat_name(record_file.parent)}__{stem}.json")
+        evaluations += 1
     for eval_file in sorted(BENCH.rglob("*eval30*.json")):
-        if RESULTS in eval_file.parents:
+        recorded = eval_file.parent / f"record-{eval_file.name}"
+        if RESULTS in eval_file.parents or eval_file.name.startswith("record-"):
+            continue
+        if recorded.exists():  # battle eval --record wrote it (copied above)
             continue
         data: dict[str, Any] = json.loads(eval_file.read_text())
         figures = data.get("figures")
