@@ -147,7 +147,10 @@ def test_tiny_run_is_deterministic_resumes_and_writes_result(method: str, tmp_pa
     out = tmp_path / "a"
     state = json.loads((out / "checkpoint" / "state.json").read_text())
     assert state["step"] == 150 and state["rollout_len"] == 30  # a partial rollout is kept
+    first_wall = json.loads((out / "result.json").read_text())["wall_clock_s"]
+    assert 0 < state["elapsed_s"] <= first_wall + 0.1
     summary = TRAIN[method](scenario, _tiny(), out, preset="tiny")  # resume to 300 steps
+    assert summary["wall_clock_s"] >= state["elapsed_s"]  # summed over both invocations
     assert json.loads((out / "checkpoint" / "state.json").read_text())["step"] == 300
     record = json.loads((out / "result.json").read_text())
     for key in (

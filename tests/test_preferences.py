@@ -405,6 +405,7 @@ def test_train_intention_tiny_run_and_resume(tmp_path: Path) -> None:
     longer = replace(config, total_steps=400, max_feedback=48)
     second = train_intention(scenario, longer, out)
     assert second["resumed_from_step"] == 300 and second["labels_reloaded"] == 32
+    assert second["wall_clock_s"] >= first["wall_clock_s"] - 0.1  # summed over invocations
     assert second["queries"] == 48 and second["rounds"] == 6
     assert json.loads((out / "summary.json").read_text())["queries"] == 48
     with pytest.raises(BattleError, match="config differs in \\['segment'\\]"):

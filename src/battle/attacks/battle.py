@@ -29,7 +29,6 @@ disappear, the combined policy and both adversary updates stay.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +50,7 @@ from battle.preferences.learner import IntentionLearner
 from battle.preferences.teachers import Teacher
 from battle.utils.checkpoint import config_to_dict, write_json, write_meta
 from battle.utils.logging import MetricsLog, progress
-from battle.utils.runs import latest_checkpoint, prepare_run_folder, save_checkpoint
+from battle.utils.runs import RunClock, latest_checkpoint, prepare_run_folder, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import ActionDistribution, ModuleVictim, Victim, check_fits, load_victim
 
@@ -79,9 +78,7 @@ class BattleRun:
 
             self.state = read_json(ckpt / "state.json")
         start = int(self.state["step"])
-        self.elapsed_before = float(self.state.get("elapsed_s", 0.0))
-        """Wall-clock seconds of earlier invocations, up to the checkpoint resumed from."""
-        self.started = time.time()
+        self.clock = RunClock(self.state)
         rng = seed_everything(pc.seed)
         self.rng = np.random.default_rng([pc.seed, start]) if start else rng
         self.device = resolve_device(pc.device)
@@ -298,7 +295,7 @@ class BattleRun:
             from battle.utils.checkpoint import save_weights
 
             save_weights(folder / "weighting.safetensors", self.weight_net)
-            self.state["elapsed_s"] = self.elapsed_before + time.time() - self.started
+            self.clock.stamp(self.state)
             write_json(folder / "state.json", self.state)
 
         save_checkpoint(self.out_dir, write)
@@ -329,7 +326,6 @@ def train_battle(
 
     Writes ``summary.json`` and the shared result record ``result.json``.
     """
-    started = time.time()
     resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
     resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
     if not resumed:
@@ -347,7 +343,7 @@ def train_battle(
         )
     finally:
         run.close()
-    wall = round(run.elapsed_before + time.time() - started, 1)  # summed over invocations
+    wall = round(run.clock.elapsed(), 1)  # summed over invocations
     summary = {
         "method": "battle",
         "scenario": scenario.name,

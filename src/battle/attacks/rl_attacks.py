@@ -29,7 +29,6 @@ does), and the partial rollout's last stored step is treated as an episode end.
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +57,7 @@ from battle.utils.checkpoint import (
     write_meta,
 )
 from battle.utils.logging import MetricsLog, progress
-from battle.utils.runs import latest_checkpoint, prepare_run_folder, save_checkpoint
+from battle.utils.runs import RunClock, latest_checkpoint, prepare_run_folder, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import Victim, check_fits, load_victim
 
@@ -87,6 +86,7 @@ class RLAttackRun:
         if ckpt is not None:
             self.state.update(read_json(ckpt / "state.json"))
         start = int(self.state["step"])
+        self.clock = RunClock(self.state)
         rng = seed_everything(pc.seed)
         self.rng = np.random.default_rng([pc.seed, start]) if start else rng
         self.device = resolve_device(pc.device)
@@ -232,6 +232,7 @@ class RLAttackRun:
                     for k, v in self.rollout.items()
                 }
                 save_numpy(arrays, str(folder / "rollout.safetensors"))
+            self.clock.stamp(self.state)
             write_json(folder / "state.json", self.state)
 
         save_checkpoint(self.out_dir, write)
@@ -268,7 +269,6 @@ def train_rl_attack(
 
     Writes ``summary.json`` and the shared result record ``result.json``.
     """
-    started = time.time()
     resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
     resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
     if not resumed:
@@ -286,7 +286,7 @@ def train_rl_attack(
         )
     finally:
         run.close()
-    wall = round(time.time() - started, 1)
+    wall = round(run.clock.elapsed(), 1)  # summed over invocations
     labels = len(run.pebble.labels)
     summary = {
         "method": method,

@@ -34,7 +34,6 @@ resume; other changes are refused.
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -59,7 +58,7 @@ from battle.utils.checkpoint import (
     write_meta,
 )
 from battle.utils.logging import MetricsLog, progress
-from battle.utils.runs import latest_checkpoint, prepare_run_folder, save_checkpoint
+from battle.utils.runs import RunClock, latest_checkpoint, prepare_run_folder, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 
 RESUMABLE_CHANGES: tuple[str, ...] = (
@@ -146,7 +145,6 @@ def train_intention(
     holds a run is resumed (see the module docstring for what is restored) unless ``resume``
     is False, which refuses it. Returns the run summary (also written to summary.json).
     """
-    started = time.time()
     resumed = prepare_run_folder(
         out_dir, config_to_dict(config), scenario, resume, resumable=RESUMABLE_CHANGES
     )
@@ -169,7 +167,7 @@ def train_intention(
         "rounds": labels.rounds,
         "budget": config.max_feedback,
         "final": final,
-        "wall_clock_s": round(time.time() - started, 1),
+        "wall_clock_s": round(run.clock.elapsed(), 1),  # summed over invocations
     }
     write_json(out_dir / "summary.json", json.loads(json.dumps(summary, default=float)))
     return summary
@@ -187,6 +185,7 @@ class _IntentionRun:
         if ckpt is not None:
             self.state = read_json(ckpt / "state.json")
         self.start = int(self.state["step"])
+        self.clock = RunClock(self.state)
         rng = seed_everything(config.seed)
         self.rng = np.random.default_rng([config.seed, self.start]) if self.start else rng
         device = resolve_device(config.device)
@@ -214,6 +213,7 @@ class _IntentionRun:
 
         def write(folder: Path) -> None:
             self.learner.save(folder)
+            self.clock.stamp(self.state)
             write_json(folder / "state.json", self.state)
 
         save_checkpoint(self.out_dir, write)

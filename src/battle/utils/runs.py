@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Callable, Iterable
+import time
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,30 @@ from battle.errors import BattleError
 from battle.utils.checkpoint import read_json, write_json
 
 STATE_FILE = "state.json"
+
+
+class RunClock:
+    """Wall-clock seconds of a run summed over its invocations (kept in the checkpoint state).
+
+    A resumed run counts the seconds saved with the checkpoint it resumes from, so a run
+    killed and resumed reports its whole cost, and re-running a finished one adds only the
+    re-run's own seconds (the work lost after its last checkpoint is not counted).
+    """
+
+    KEY = "elapsed_s"
+
+    def __init__(self, state: Mapping[str, Any]) -> None:
+        self.before = float(state.get(self.KEY, 0.0))
+        """Seconds of earlier invocations, up to the checkpoint resumed from."""
+        self.started = time.time()
+
+    def elapsed(self) -> float:
+        """Seconds so far, earlier invocations included."""
+        return self.before + time.time() - self.started
+
+    def stamp(self, state: dict[str, Any]) -> None:
+        """Record the elapsed seconds in a checkpoint's state."""
+        state[self.KEY] = round(self.elapsed(), 3)
 
 
 def latest_checkpoint(out_dir: Path) -> Path | None:
