@@ -43,6 +43,10 @@ def _attack(method: str, threat: ThreatModel, seed: int = 0) -> Any:
         return SARLAttack(OBS, ACT, threat, ppo, seed=seed)
     if method == "pa-ad":
         return PAADAttack(OBS, ACT, threat, ppo, _linear_victim(), seed=seed)
+    if method == "random-net":
+        from battle.attacks.adversary import untrained_adversary
+
+        return untrained_adversary(OBS, threat, seed, hidden=(32, 32))
     return RandomAttack(threat, OBS, seed)
 
 
@@ -51,7 +55,7 @@ def _tiny(**pebble: Any) -> RLAttackConfig:
     return replace(config, pebble=replace(config.pebble, **pebble))
 
 
-@pytest.mark.parametrize("method", ["sa-rl", "pa-ad", "random"])
+@pytest.mark.parametrize("method", ["sa-rl", "pa-ad", "random", "random-net"])
 @pytest.mark.parametrize(
     "threat",
     [
@@ -206,15 +210,32 @@ def test_presets() -> None:
         PAADActorConfig(method="cw")  # type: ignore[arg-type]
 
 
+def test_random_net_is_a_fixed_state_dependent_perturbation_of_its_seed() -> None:
+    threat, obs = ThreatModel(0.1), torch.randn(8, OBS)
+    first, again, other = (_attack("random-net", threat, seed) for seed in (3, 3, 4))
+    with torch.no_grad():
+        d1, d2, d3 = first.delta(obs), again.delta(obs), other.delta(obs)
+        assert torch.equal(d1, d2) and not torch.equal(d1, d3)  # the seed alone sets it
+        assert torch.equal(d1, first.delta(obs))  # the same state, the same perturbation
+        assert not torch.allclose(d1[0], d1[1])  # it depends on the state
+    state = torch.random.get_rng_state()
+    _attack("random-net", threat, 5)
+    assert torch.equal(state, torch.random.get_rng_state())  # the global stream is untouched
+
+
 def test_compare_writes_the_table(tmp_path: Path) -> None:
-    args = CompareArgs(methods="random,sa-rl", seeds="0", preset="tiny", out=str(tmp_path))
+    args = CompareArgs(
+        methods="random,random-net,sa-rl", seeds="0", preset="tiny", out=str(tmp_path)
+    )
     result = compare(args)
     table = (tmp_path / "comparison.md").read_text()
-    assert "| random |" in table and "| sa-rl |" in table
+    assert "| random |" in table and "| sa-rl |" in table and "| random-net |" in table
     assert (tmp_path / "random-seed0" / "result.json").is_file()
+    net = json.loads((tmp_path / "random-net-seed0" / "result.json").read_text())
+    assert net["method"] == "random-net" and net["labels_used"] == 0
     assert (tmp_path / "sa-rl-seed0" / "result.json").is_file()
     assert result["plot"] is None or (tmp_path / "comparison.png").is_file()
-    assert {r["method"] for r in result["rows"]} == {"random", "sa-rl"}
+    assert {r["method"] for r in result["rows"]} == {"random", "random-net", "sa-rl"}
     assert np.isfinite([r["success_mean"] for r in result["rows"]]).all()
     again = compare(args)  # finished runs are skipped
     assert all(v.startswith("skipped") for v in again["runs"].values())

@@ -56,3 +56,20 @@ class Adversary:
 
     def load(self, folder: Path) -> None:
         load_weights(folder / "adversary.safetensors", self.net)
+
+
+def untrained_adversary(
+    obs_dim: int,
+    threat: ThreatModel,
+    seed: int,
+    hidden: Sequence[int] = (256, 256, 256),
+    log_std_bounds: tuple[float, float] = (-5.0, -0.7),
+) -> Adversary:
+    """A freshly initialised adversary (on CPU), its weights drawn from ``seed`` alone.
+
+    Its mean ``tanh(loc(s))`` is the random-net control: what a BATTLE adversary does before
+    any training.
+    """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return Adversary(obs_dim, threat, torch.device("cpu"), hidden, 3e-4, log_std_bounds)

@@ -19,6 +19,7 @@ from typing import Any
 
 import torch
 
+from battle.attacks.base import UNTRAINED_METHODS
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.experiments.methods import METHODS, format_comparison, run_name, run_one, summarise
@@ -35,8 +36,9 @@ class CompareArgs:
     task: str = "door-unlock"
     """Task (opposite: the target task; the victim is its opposite's)."""
     methods: str = "battle,sa-rl,pa-ad,random"
-    """Comma-separated methods among battle, sa-rl, pa-ad, random; a learned method with the
-    suffix :oracle (e.g. sa-rl:oracle) uses the teacher's true reward."""
+    """Comma-separated methods among battle, sa-rl, pa-ad, random, random-net (an untrained
+    adversary network's mean: a fixed state-dependent perturbation); a learned method with
+    the suffix :oracle (e.g. sa-rl:oracle) uses the teacher's true reward."""
     oracle: bool = False
     """Every learned method uses the teacher's true target reward instead of preferences."""
     workers: int = 1
@@ -61,7 +63,8 @@ class CompareArgs:
             if method not in METHODS or flag not in ("", "oracle"):
                 valid = ", ".join(METHODS)
                 raise BattleError(f"unknown method {token!r}; valid: {valid} (learned: :oracle)")
-            pairs.append((method, method != "random" and (self.oracle or flag == "oracle")))
+            learned = method not in UNTRAINED_METHODS
+            pairs.append((method, learned and (self.oracle or flag == "oracle")))
         if not pairs:
             raise BattleError(f"no methods given; valid: {', '.join(METHODS)}")
         if self.workers < 1:

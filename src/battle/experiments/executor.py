@@ -20,6 +20,7 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
+from battle.attacks.base import UNTRAINED_METHODS
 from battle.attacks.config import BattleConfig, battle_preset
 from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
 from battle.errors import BattleError
@@ -60,7 +61,7 @@ def rl_config(run: RunSpec) -> RLAttackConfig:
 def _uses_defaults(run: RunSpec) -> bool:
     """Whether ``methods.run_one`` runs ``run`` as it is (no ablation, budget or eps change)."""
     default_eps = rl_attack_preset(run.preset).threat.eps
-    return run.method in ("battle", "sa-rl", "pa-ad", "random") and (
+    return run.method in ("battle", "sa-rl", "pa-ad", *UNTRAINED_METHODS) and (
         run.labels == 0 and run.eps == default_eps
     )
 
@@ -72,8 +73,8 @@ def run_method(run: RunSpec, run_dir: Path, progress: bool = False) -> None:
     scenario = make_scenario(run.scenario, run.task)
     if _uses_defaults(run):
         run_one(scenario, run.method, run.oracle, run.seed, run.preset, run_dir, 0, progress)
-    elif run.method == "random":
-        run_random(scenario, run.seed, run.preset, run_dir, 0, progress, eps=run.eps)
+    elif run.method in UNTRAINED_METHODS:
+        run_random(scenario, run.seed, run.preset, run_dir, 0, progress, run.eps, run.method)
     elif run.method.startswith("battle"):
         from battle.attacks.battle import train_battle
 

@@ -1,8 +1,8 @@
 """The methods a comparison runs, one run each, and the table of their results.
 
-:func:`run_one` trains (or, for Random, only evaluates) one method with one seed and the
-method's preset of a name into a run folder that ends with ``result.json``; the CLI's
-``compare`` and the sweep executor both call it. :func:`summarise` and
+:func:`run_one` trains (or, for Random and random-net, only evaluates) one method with one
+seed and the method's preset of a name into a run folder that ends with ``result.json``; the
+CLI's ``compare`` and the sweep executor both call it. :func:`summarise` and
 :func:`format_comparison` turn result records into the mean +- std table.
 """
 
@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from battle.attacks.base import RandomAttack, evaluate_attack
+from battle.attacks.adversary import untrained_adversary
+from battle.attacks.base import UNTRAINED_METHODS, Attack, RandomAttack, evaluate_attack
 from battle.attacks.battle import battle_preset, train_battle
 from battle.attacks.pa_ad import train_pa_ad
 from battle.attacks.records import write_record
@@ -28,12 +29,12 @@ from battle.utils.logging import MetricsLog
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import load_victim
 
-METHODS = ("battle", "sa-rl", "pa-ad", "random")
+METHODS = ("battle", "sa-rl", "pa-ad", "random", "random-net")
 
 
 def run_name(method: str, seed: int, oracle: bool) -> str:
     """The run folder's name of ``method`` and ``seed``."""
-    suffix = "-oracle" if oracle and method != "random" else ""
+    suffix = "-oracle" if oracle and method not in UNTRAINED_METHODS else ""
     return f"{method}{suffix}-seed{seed}"
 
 
@@ -53,11 +54,16 @@ def run_random(
     episodes: int = 0,
     progress: bool = False,
     eps: float | None = None,
+    method: str = "random",
 ) -> None:
-    """Evaluate the Random baseline (no training) and write its result.json.
+    """Evaluate an untrained control (no training) and write its result.json.
 
-    ``eps`` (None: the preset's) is the budget of the random perturbation.
+    ``method``: random (uniform noise every step) or random-net (the mean of an untrained
+    adversary network of the preset's BATTLE shape, weights drawn from ``seed``). ``eps``
+    (None: the preset's) is the budget of the perturbation.
     """
+    if method not in UNTRAINED_METHODS:
+        raise BattleError(f"not an untrained method: {method!r}; valid: {UNTRAINED_METHODS}")
     started = time.time()
     config = _rl_config(preset, seed, False, episodes)
     if eps is not None:
@@ -68,7 +74,10 @@ def run_random(
     env = scenario.make_env(seed)
     obs_dim = int(np.prod(env.observation_space.shape or (0,)))
     env.close()
-    attack = RandomAttack(config.threat, obs_dim, seed)
+    attack: Attack = RandomAttack(config.threat, obs_dim, seed)
+    if method == "random-net":
+        hidden, log_std_bounds = battle_preset(preset).adversary_shape()
+        attack = untrained_adversary(obs_dim, config.threat, seed, hidden, log_std_bounds)
     report = evaluate_attack(
         scenario,
         victim,
@@ -82,10 +91,10 @@ def run_random(
     (out_dir / "metrics.jsonl").unlink(missing_ok=True)
     with MetricsLog(out_dir / "metrics.jsonl") as log:
         log.write(0, **{"eval/attack_success": report.attack.headline(scenario.headline)})
-    write_json(out_dir / "summary.json", {"method": "random", "report": report.summary()})
+    write_json(out_dir / "summary.json", {"method": method, "report": report.summary()})
     eps, norm = config.threat.eps, config.threat.norm
     wall = round(time.time() - started, 1)
-    write_record(out_dir, "random", {}, scenario, eps, norm, seed, preset, 0, 0, report, wall)
+    write_record(out_dir, method, {}, scenario, eps, norm, seed, preset, 0, 0, report, wall)
 
 
 def run_one(
@@ -105,8 +114,8 @@ def run_one(
     """
     if method not in METHODS:
         raise BattleError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
-    if method == "random":
-        run_random(scenario, seed, preset, out_dir, episodes, progress)
+    if method in UNTRAINED_METHODS:
+        run_random(scenario, seed, preset, out_dir, episodes, progress, method=method)
     elif method == "battle":
         config = battle_preset(preset)
         pebble = replace(config.pebble, seed=seed, oracle=oracle or config.pebble.oracle)

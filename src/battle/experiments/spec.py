@@ -13,6 +13,7 @@ from typing import Any
 
 import tomllib
 
+from battle.attacks.base import UNTRAINED_METHODS
 from battle.envs import TASKS, available_scenarios
 from battle.errors import BattleError
 from battle.preferences.pebble import PEBBLE_PRESETS
@@ -25,8 +26,10 @@ METHODS: tuple[str, ...] = (
     "sa-rl",
     "pa-ad",
     "random",
+    "random-net",
 )
-"""Methods of a sweep: BATTLE, its three Table 2 ablations, SA-RL, PA-AD and Random."""
+"""Methods of a sweep: BATTLE, its three Table 2 ablations, SA-RL, PA-AD, Random and
+random-net (an untrained adversary network's mean perturbation)."""
 
 PRESETS: tuple[str, ...] = tuple(PEBBLE_PRESETS)
 """Presets every method has: paper, cpu, tiny."""
@@ -44,7 +47,7 @@ class SweepSpec:
     """Tasks (a TOML list, or "all" for the paper's eight)."""
     methods: tuple[str, ...] = ("battle", "sa-rl", "pa-ad", "random")
     """Methods among battle, battle-no-weighting, battle-no-combined, battle-no-intention,
-    sa-rl, pa-ad, random."""
+    sa-rl, pa-ad, random, random-net."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds (one run per seed of every grid point)."""
     labels: tuple[int, ...] = (0,)
@@ -156,12 +159,13 @@ def load_spec(path: str | Path) -> SweepSpec:
 
 
 def expand(spec: SweepSpec) -> list[RunSpec]:
-    """Every run of the grid, in order, without duplicates (Random ignores labels and oracle)."""
+    """Every run of the grid, in order, without duplicates (the untrained controls ignore
+    labels and oracle)."""
     runs: dict[str, RunSpec] = {}
     for scenario in spec.scenarios:
         for task in spec.tasks:
             for method in spec.methods:
-                learned = method != "random"
+                learned = method not in UNTRAINED_METHODS
                 for labels in spec.labels if learned else (0,):
                     for eps in spec.eps:
                         for seed in spec.seeds:

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from battle.attacks.base import UNTRAINED_METHODS
 from battle.errors import BattleError
 from battle.report.plots import plot_comparison
 from battle.report.rewards import reward_vs_true
@@ -45,7 +46,7 @@ def _method_label(record: dict[str, Any], run: dict[str, Any]) -> str:
         elif switches.get("intention") in ("expert", "pretrained"):
             method += f"-{switches['intention']}"
     oracle = run.get("oracle", (record.get("switches") or {}).get("oracle", False))
-    return f"{method} (oracle)" if oracle and method != "random" else method
+    return f"{method} (oracle)" if oracle and method not in UNTRAINED_METHODS else method
 
 
 def _success(record: dict[str, Any], kind: str) -> float:
@@ -106,7 +107,7 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
     ]
     for r in rows:
         budget = str(r["budget"]) if r["budget"] else "preset"
-        budget = "-" if r["method"] == "random" else budget
+        budget = "-" if r["method"] in UNTRAINED_METHODS else budget
         lines.append(
             f"| {r['method']} | {r['eps']:g} | {budget} | {len(r['seeds'])} | "
             f"{100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f} | "
