@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from safetensors.numpy import load_file as load_numpy
 
 from battle.agents import ReplayBuffer
 from battle.envs import make_scenario
@@ -401,9 +402,12 @@ def test_train_intention_tiny_run_and_resume(tmp_path: Path) -> None:
     agent, _, loaded = load_intention(out)
     assert loaded == config
     assert agent.act(np.zeros(39), deterministic=True).shape == (4,)
-    # run again in the same folder: labels reloaded and counted, the budget continues
-    longer = replace(config, total_steps=400, max_feedback=48)
+    # run again in the same folder: labels reloaded and counted, the budget continues; a
+    # smaller buffer keeps the newest of the checkpointed transitions
+    longer = replace(config, total_steps=400, max_feedback=48, buffer_size=250)
     second = train_intention(scenario, longer, out)
+    replay = load_numpy(str(out / "checkpoint" / "replay.safetensors"))
+    assert len(replay["obs"]) == 250
     assert second["resumed_from_step"] == 300 and second["labels_reloaded"] == 32
     assert second["wall_clock_s"] >= first["wall_clock_s"] - 0.1  # summed over invocations
     assert second["queries"] == 48 and second["rounds"] == 6

@@ -72,11 +72,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
         pebble = replace(pebble, max_feedback=args.labels)
     if args.steps:
         pebble = replace(
-            pebble,
-            total_steps=args.steps,
-            buffer_size=min(pebble.buffer_size, args.steps)
-            if pebble.buffer_size >= args.steps
-            else pebble.buffer_size,
+            pebble, total_steps=args.steps, buffer_size=min(pebble.buffer_size, args.steps)
         )
     pebble = replace(pebble, seed=args.seed, device=args.device)
     threat = ThreatModel(eps=args.eps, norm=args.norm, dims=parse_dims(args.dims))  # type: ignore[arg-type]

@@ -23,10 +23,11 @@ Resume (``train_intention`` on a folder that already holds a run) restores:
   numbering and a postponed round; if the store holds labels the checkpointed reward model
   has not seen (or there is no checkpoint), the reward model is first trained on all labels.
 
-It does not restore the replay buffer, the unfinished episode, optimiser states (Adam
-starts fresh) or random-generator states: training continues from the checkpointed step
-in a freshly reset env with an empty buffer (SAC updates wait for one batch of new
-transitions) and generators reseeded from ``(seed, step)``. Only ``total_steps``,
+It also restores the replay buffer (checkpoints written before it was saved resume with an
+empty one), but not the unfinished episode, optimiser states (Adam starts fresh) or
+random-generator states: training continues from the checkpointed step in a freshly reset
+env with the checkpointed transitions and generators reseeded from ``(seed, step)``. Only
+``total_steps``, ``buffer_size`` (a smaller buffer keeps the newest transitions),
 ``max_feedback``, evaluation, checkpoint and log periods and ``device`` may change on
 resume; other changes are refused.
 """
@@ -63,6 +64,7 @@ from battle.utils.seeding import resolve_device, seed_everything
 
 RESUMABLE_CHANGES: tuple[str, ...] = (
     "total_steps",
+    "buffer_size",  # the checkpointed buffer loads into any capacity, newest kept
     "max_feedback",
     "eval_every",
     "eval_episodes",
