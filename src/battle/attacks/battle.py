@@ -123,9 +123,9 @@ class BattleRun:
         self.weight_opt = torch.optim.Adam(self.weight_net.parameters(), lr=config.weight_lr)
         self.expert = None
         self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), dtype=np.float32)
-        self.learner.slot_arrays["expert_actions"] = self.expert_actions
         if config.intention == "expert":
             self.expert = scripted_intention(scenario)
+            self.learner.slot_arrays["expert_actions"] = self.expert_actions  # checkpointed
         self.learns_intention = config.intention in ("pebble", "none")
         """Whether PEBBLE runs here (off for a given intention: scripted or pretrained)."""
         if config.intention == "pretrained" and ckpt is None:  # its labels count in the budget
