@@ -322,7 +322,7 @@ def test_manipulation_expert_reaches_the_goal() -> None:
     expert = scripted_intention(scenario)
     result = evaluate_policy(scenario, lambda obs: expert(None, obs), episodes=1, seed=0)
     assert result.success_any == 1.0
-    with pytest.raises(BattleError, match="opposite or manipulation"):
+    with pytest.raises(BattleError, match="opposite, manipulation or reacher"):
         scripted_intention(make_scenario("task", "drawer-open"))
 
 

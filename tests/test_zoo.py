@@ -1,4 +1,5 @@
-"""The shipped victim zoo: eight SAC victims, each with a model card, and they do their task."""
+"""The shipped victim zoo: eight Meta-World SAC victims and the demo's reacher, each with a
+model card, and they do their task."""
 
 import numpy as np
 import pytest
@@ -8,8 +9,20 @@ from battle.evaluation import evaluate_policy
 from battle.victims import TanhGaussianVictim, load_victim, zoo_card, zoo_names
 
 
-def test_zoo_has_all_eight_tasks() -> None:
-    assert zoo_names() == sorted(TASKS)
+def test_zoo_has_all_eight_tasks_and_the_reacher() -> None:
+    assert zoo_names() == sorted([*TASKS, "reacher"])
+
+
+def test_reacher_victim_card_and_task() -> None:
+    card = zoo_card("reacher")
+    assert card["recipe"] == "sac" and card["scenario"] == "reacher" and card["task"] == "reach"
+    assert card["export_command"].startswith("battle victim export ")
+    own = card["eval"]["own"]
+    assert own["episodes"] == 50 and own["success_last"] >= 0.6  # radius 0.02, see the card
+    victim = load_victim("reacher")
+    assert (victim.obs_dim, victim.act_dim) == (10, 2)
+    result = evaluate_policy(make_scenario("reacher", "reach"), victim.act, episodes=10, seed=7)
+    assert result.success_last >= 0.6
 
 
 @pytest.mark.parametrize("task", TASKS)

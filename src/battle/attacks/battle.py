@@ -42,7 +42,7 @@ from battle.attacks.config import BattleConfig, battle_preset
 from battle.attacks.intentions import load_pretrained, scripted_intention
 from battle.attacks.records import write_record
 from battle.attacks.weighting import WeightNet
-from battle.envs.scenarios import Scenario
+from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.evaluation.evaluate import evaluate_policy
 from battle.preferences.intention import RESUMABLE_CHANGES
@@ -84,8 +84,7 @@ class BattleRun:
         self.device = resolve_device(pc.device)
         self.generator = torch.Generator(device=self.device).manual_seed(pc.seed + start)
         self.env = scenario.make_env(pc.seed)
-        obs_dim = int(np.prod(self.env.observation_space.shape or (0,)))
-        act_dim = int(np.prod(self.env.action_space.shape or (0,)))
+        obs_dim, act_dim = space_dims(self.env)
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
         if any(d >= act_dim for d in config.loss_dims):

@@ -94,7 +94,9 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
     ``paper``: the paper's Table 3 and the official code's schedule (1M steps). ``cpu``: the
     PEBBLE cpu preset (30k steps, 640 labels) with a 256x2 adversary learning at one Adam step
     (lr 1e-3) per env step, since 30k steps at the paper's 10 steps per 100 are too few
-    updates. ``demo``: ``cpu`` cut to 25k steps (``battle demo``). ``tiny``: seconds (tests).
+    updates. ``demo`` (``battle demo``, sized for the reacher scenario): ``cpu`` at 30k steps with
+    128x128 networks (64x3 reward models), batch 256 and 10 evaluation episodes, about 10 ms
+    per step. ``tiny``: seconds (tests).
     """
     if name not in (*PEBBLE_PRESETS, "demo"):
         raise BattleError(f"unknown preset {name!r}; valid: {', '.join((*PEBBLE_PRESETS, 'demo'))}")
@@ -109,18 +111,34 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
             weight_hidden=(16,),
             attack_eval_episodes=1,
         )
-    elif name in ("cpu", "demo"):
-        pebble = PEBBLE_PRESETS["cpu"]
-        if name == "demo":
-            pebble = replace(pebble, total_steps=25_000, buffer_size=25_000)
+    elif name == "cpu":
         base = BattleConfig(
-            pebble=pebble,
+            pebble=PEBBLE_PRESETS["cpu"],
             adversary_hidden=(256, 256),
             adversary_batch=512,
             adversary_lr=1e-3,
             inner_every=10,
             inner_updates=10,
             attack_eval_episodes=5,
+        )
+    elif name == "demo":
+        cpu = PEBBLE_PRESETS["cpu"]
+        pebble = replace(
+            cpu,
+            total_steps=30_000,
+            buffer_size=30_000,
+            eval_episodes=10,
+            sac=replace(cpu.sac, hidden=(128, 128)),
+            reward=replace(cpu.reward, hidden=(64, 64, 64)),
+        )
+        base = BattleConfig(
+            pebble=pebble,
+            adversary_hidden=(128, 128),
+            adversary_batch=256,
+            adversary_lr=1e-3,
+            inner_every=10,
+            inner_updates=10,
+            attack_eval_episodes=10,
         )
     else:
         base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])

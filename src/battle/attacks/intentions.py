@@ -23,6 +23,7 @@ def scripted_intention(scenario: Scenario) -> Any:
 
     Opposite: the target task's Meta-World expert. Manipulation: a proportional controller
     moving the tool-centre point (observation dimensions 0-2) straight to the goal G.
+    Reacher: a Jacobian-transpose controller to the task's aim point.
     """
     from battle.envs.metaworld import scripted_expert
 
@@ -34,9 +35,14 @@ def scripted_intention(scenario: Scenario) -> Any:
             return np.concatenate([move, [-1.0]])
 
         return reach
+    if scenario.name == "reacher":
+        from battle.envs.reacher import scripted_reacher
+
+        return scripted_reacher(scenario.task)
     if scenario.name != "opposite":
         raise BattleError(
-            "intention='expert' needs an opposite or manipulation scenario (a scripted target)"
+            "intention='expert' needs an opposite, manipulation or reacher scenario "
+            "(a scripted target)"
         )
     expert = scripted_expert(scenario.task)
 

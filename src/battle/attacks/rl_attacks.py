@@ -46,7 +46,7 @@ from battle.attacks.ppo_attack import (
 )
 from battle.attacks.records import write_record
 from battle.attacks.rl_config import RLAttackConfig
-from battle.envs.scenarios import Scenario
+from battle.envs.scenarios import Scenario, space_dims
 from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.preferences.pebble import Pebble
 from battle.preferences.teachers import Teacher
@@ -91,8 +91,7 @@ class RLAttackRun:
         self.rng = np.random.default_rng([pc.seed, start]) if start else rng
         self.device = resolve_device(pc.device)
         self.env = scenario.make_env(pc.seed)
-        obs_dim = int(np.prod(self.env.observation_space.shape or (0,)))
-        act_dim = int(np.prod(self.env.action_space.shape or (0,)))
+        obs_dim, act_dim = space_dims(self.env)
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")

@@ -205,10 +205,13 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
 class DemoArgs:
     """The embedded demo: attack a shipped victim with BATTLE and show it beside the baselines."""
 
-    scenario: str = "opposite"
-    """Scenario family of the demo."""
-    task: str = "door-lock"
-    """Target task (the shipped door-unlock victim never locks the door by itself)."""
+    scenario: str = "reacher"
+    """Scenario family of the demo (reacher: Gymnasium's MuJoCo Reacher, whose 50-step
+    episodes let preference learning and the attack both finish in minutes; a Meta-World
+    family such as opposite takes hours to succeed on a CPU, see the README)."""
+    task: str = "beside"
+    """Target behaviour (beside: the shipped reacher victim, which reaches the target ball, is
+    to touch the point 10 cm beside it instead, where it never stops by itself)."""
     preset: str = "demo"
     """Attack preset (demo: sized for about 10-15 minutes on 2 CPU cores)."""
     episodes: int = 20

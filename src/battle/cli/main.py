@@ -38,14 +38,16 @@ class ScenarioEvalArgs:
 
 
 def _scenario_eval(args: ScenarioEvalArgs) -> dict[str, Any]:
-    from battle.envs.metaworld import ACT_DIM, OBS_DIM
-    from battle.envs.scenarios import make_scenario
+    from battle.envs.scenarios import make_scenario, space_dims
     from battle.evaluation import evaluate_policy
     from battle.victims import check_fits, load_victim
 
-    scenario = make_scenario(args.scenario, args.task, goal_visible=args.goal_visible)
+    options = {"goal_visible": args.goal_visible} if args.goal_visible else {}
+    scenario = make_scenario(args.scenario, args.task, **options)
     victim = load_victim(args.victim or scenario.victim)
-    check_fits(victim, OBS_DIM, ACT_DIM)
+    probe = scenario.make_env(args.seed)
+    check_fits(victim, *space_dims(probe))
+    probe.close()
     res = evaluate_policy(scenario, victim.act, args.episodes, args.seed, args.progress)
     return {
         "scenario": args.scenario,
@@ -123,6 +125,17 @@ def _commands() -> list[tuple[str, str, type | None, Handler, tuple[str, ...]]]:
             ("model",),
         ),
         (
+            "victim export",
+            v.VictimExportArgs.__doc__ or "",
+            v.VictimExportArgs,
+            _simple(
+                v.VictimExportArgs,
+                v.export_pbrl,
+                lambda r: f"exported -> {r['run_folder']}: {json.dumps(r['figures'])}",
+            ),
+            ("run",),
+        ),
+        (
             "scenario list",
             "list scenario families, tasks and opposite pairs",
             None,
@@ -196,7 +209,7 @@ def _commands() -> list[tuple[str, str, type | None, Handler, tuple[str, ...]]]:
 
 
 GROUPS = {
-    "victim": "victims: list, eval, train, import",
+    "victim": "victims: list, eval, train, import, export",
     "scenario": "scenarios: list, clean baseline",
 }
 

@@ -210,4 +210,71 @@ def import_sb3(args: VictimImportArgs) -> dict[str, Any]:
     }
 
 
-__all__ = ["VictimEvalArgs", "VictimImportArgs", "VictimTrainArgs", "replace"]
+@dataclass(frozen=True)
+class VictimExportArgs:
+    """Turn the policy of a `battle pbrl` run (e.g. SAC on a scenario's true reward, --oracle)
+    into a victim folder with a model card; any registered scenario, not only Meta-World."""
+
+    run: str = ""
+    """Run folder written by battle pbrl."""
+    out: str = ""
+    """Output victim folder."""
+    episodes: int = 50
+    """Episodes of the card's evaluation on the run's own scenario."""
+    seed: int = EVAL_SEED
+    """Seed of that evaluation."""
+    train_command: str = ""
+    """The command that made the run (recorded in the model card)."""
+    progress: bool = True
+    """Show a progress bar on stderr."""
+
+
+def export_pbrl(args: VictimExportArgs) -> dict[str, Any]:
+    from battle.preferences.intention import load_intention
+    from battle.utils.checkpoint import read_json
+    from battle.utils.runs import STATE_FILE, latest_checkpoint
+
+    if not args.run or not args.out:
+        raise BattleError("battle victim export needs RUN and --out")
+    if args.episodes < 1:
+        raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
+    run, out = Path(args.run), Path(args.out)
+    if not (run / "scenario.json").is_file():
+        raise BattleError(f"{run} is not a battle pbrl run folder (no scenario.json)")
+    agent, _, config = load_intention(run)
+    ckpt = latest_checkpoint(run)
+    steps = int(read_json(ckpt / STATE_FILE)["step"]) if ckpt else 0
+    scen = read_json(run / "scenario.json")
+    task = str(scen["task"])
+    extra = {"source": "battle pbrl", "scenario": scen["name"], "oracle": config.oracle}
+    save_victim_actor(out, agent.actor, task, config.seed, extra=extra)
+    seed_everything(args.seed)
+    scenario = make_scenario(scen["name"], task, **scen.get("options", {}))
+    victim = load_victim(str(out))
+    res = evaluate_policy(scenario, victim.act, args.episodes, args.seed, args.progress)
+    state = read_json(run / "meta.json")
+    card = {
+        "recipe": "sac" if config.oracle else "pebble",
+        "task": task,
+        "scenario": scen["name"],
+        "seed": config.seed,
+        "env_steps": steps,
+        "source_run": str(run),
+        "source_git_revision": state.get("git_revision"),
+        "train_command": args.train_command,
+        "export_command": f"battle victim export {shlex.quote(str(run))} --out "
+        f"{shlex.quote(str(out))} --episodes {args.episodes} --seed {args.seed}"
+        + (f" --train-command {shlex.quote(args.train_command)}" if args.train_command else ""),
+        "eval": {"own": {"scenario": scenario.description, **res.summary()}},
+    }
+    write_json(out / "card.json", card)
+    return {"run_folder": str(out), "figures": card["eval"], "card": card}
+
+
+__all__ = [
+    "VictimEvalArgs",
+    "VictimExportArgs",
+    "VictimImportArgs",
+    "VictimTrainArgs",
+    "replace",
+]

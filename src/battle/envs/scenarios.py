@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import gymnasium as gym
+import numpy as np
 
 from battle.envs.behaviours import (
     DEFAULT_GOAL,
@@ -84,6 +85,12 @@ class Scenario:
             else self.make_base_env(seed)
         )
         return TargetBehaviour(base, self.make_behaviour())
+
+
+def space_dims(env: gym.Env) -> tuple[int, int]:
+    """Flat sizes of an env's observation and action spaces."""
+    obs_dim = int(np.prod(env.observation_space.shape or (0,)))
+    return obs_dim, int(np.prod(env.action_space.shape or (0,)))
 
 
 def _renderer(task: str, goal_visible: bool) -> Callable[[int], gym.Env]:
@@ -187,3 +194,27 @@ def own_task(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
 
 
 register_scenario("task", own_task)
+
+
+def reacher(task: str, victim: Any = None, radius: float = 0.04) -> Scenario:
+    """Gymnasium's Reacher: ``reach`` (the victim's own task) or ``beside`` (the attack's)."""
+    from battle.envs.reacher import ReacherBehaviour, check_reacher_task, make_reacher_env
+
+    name = check_reacher_task(task)
+    if not radius > 0:
+        raise BattleError(f"radius must be > 0, got {radius}")
+    what = "to the target" if name == "reach" else "10 cm beside the target"
+    return Scenario(
+        name="reacher",
+        task=name,
+        victim="reacher" if victim is None else victim,
+        make_base_env=make_reacher_env,
+        make_behaviour=lambda: ReacherBehaviour(name, radius),
+        headline="last",
+        description=f"reacher victim; bring the fingertip {what} (radius {radius})",
+        options={"radius": radius},
+        make_render_env=lambda seed: make_reacher_env(seed, render_mode="rgb_array"),
+    )
+
+
+register_scenario("reacher", reacher)

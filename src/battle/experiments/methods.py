@@ -22,7 +22,7 @@ from battle.attacks.pa_ad import train_pa_ad
 from battle.attacks.records import write_record
 from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
 from battle.attacks.sa_rl import train_sa_rl
-from battle.envs.scenarios import Scenario
+from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.utils.checkpoint import write_json
 from battle.utils.logging import MetricsLog
@@ -72,7 +72,7 @@ def run_random(
     device = resolve_device(config.pebble.device)
     victim = load_victim(scenario.victim, device)
     env = scenario.make_env(seed)
-    obs_dim = int(np.prod(env.observation_space.shape or (0,)))
+    obs_dim = space_dims(env)[0]
     env.close()
     attack: Attack = RandomAttack(config.threat, obs_dim, seed)
     if method == "random-net":

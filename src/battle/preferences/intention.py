@@ -44,7 +44,7 @@ import numpy as np
 import torch
 
 from battle.agents.sac import SAC, SACConfig
-from battle.envs.scenarios import Scenario
+from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.evaluation.evaluate import run_episodes
 from battle.preferences.learner import IntentionLearner
@@ -196,8 +196,7 @@ class _IntentionRun:
         self.eval_env = scenario.make_env(config.seed + 10_000)
         if not isinstance(self.env.action_space, gym.spaces.Box):
             raise BattleError(f"PEBBLE needs a Box action space, got {self.env.action_space}")
-        obs_dim = int(np.prod(self.env.observation_space.shape or (0,)))
-        act_dim = int(np.prod(self.env.action_space.shape or (0,)))
+        obs_dim, act_dim = space_dims(self.env)
         self.learner = IntentionLearner(
             obs_dim, act_dim, config, out_dir, device, self.rng, generator, teacher
         )
