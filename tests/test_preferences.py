@@ -439,3 +439,23 @@ def test_a_crash_loses_no_label(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
     assert summary["queries"] == 32 and summary["labelled"] == 32 and summary["rounds"] == 4
     state = json.loads((tmp_path / "checkpoint" / "pebble_state.json").read_text())
     assert state["trained_on"] == 32
+
+
+@pytest.mark.parametrize("utd", [1, 3])
+def test_updates_per_step_sets_the_update_to_data_ratio(tmp_path: Path, utd: int) -> None:
+    from battle.preferences.learner import IntentionLearner
+
+    config = replace(pebble_preset("tiny"), oracle=True, updates_per_step=utd)
+    learner = IntentionLearner(
+        4, 2, config, tmp_path, torch.device("cpu"), np.random.default_rng(0)
+    )
+    rng = np.random.default_rng(1)
+    step = config.random_steps + 1  # past the random steps: pre-training updates
+    for _ in range(config.sac.batch_size):
+        obs, act = rng.normal(size=4), rng.uniform(-1, 1, 2)
+        learner.observe(obs, act, 0.0, rng.normal(size=4), False, False)
+    before = learner.agent.updates
+    learner.learn(step)
+    assert learner.agent.updates - before == utd
+    with pytest.raises(BattleError, match="updates_per_step"):
+        replace(config, updates_per_step=0)

@@ -149,9 +149,11 @@ class IntentionLearner:
             self.queried = False if cfg.oracle else pebble.maybe_query(step)
             if self.queried:
                 pebble.relabel(self.buffer)
-            metrics = self.update()
+            for _ in range(cfg.updates_per_step):
+                metrics = self.update()
         elif step > cfg.random_steps:
-            metrics = self.update(intrinsic=True)
+            for _ in range(cfg.updates_per_step):
+                metrics = self.update(intrinsic=True)
         if log is not None and (self.queried or (pebble.pending and not was_pending)):
             log.write(step, **pebble.last_metrics)
         return {f"sac/{k}": v for k, v in metrics.items()}

@@ -77,6 +77,8 @@ class PebbleConfig:
     """k of the k-NN state-entropy reward."""
     reset_updates: int = 100
     """SAC updates right after the first round (critic reset after pre-training)."""
+    updates_per_step: int = 1
+    """SAC updates per env step after the random steps (the update-to-data ratio; PEBBLE: 1)."""
     max_episode_steps: int | None = None
     """Cut episodes (training and evaluation) to this many steps; None keeps the env's."""
     buffer_size: int = 1_000_000
@@ -103,7 +105,14 @@ class PebbleConfig:
     """SAC of the intention policy."""
 
     def __post_init__(self) -> None:
-        positive = ("segment", "feedback_every", "oversample", "max_episodes", "total_steps")
+        positive = (
+            "segment",
+            "feedback_every",
+            "oversample",
+            "max_episodes",
+            "total_steps",
+            "updates_per_step",
+        )
         for name in (*positive, "entropy_k", "eval_every", "checkpoint_every", "log_every"):
             if getattr(self, name) < 1:
                 raise BattleError(f"PebbleConfig.{name} must be >= 1, got {getattr(self, name)}")
