@@ -107,3 +107,20 @@ def test_scripted_reacher_reaches_each_aim() -> None:
         result = run_episodes(env, lambda obs, e=env, x=expert: x(e, obs), 20, 5)
         assert result.success_last >= 0.8, task
         env.close()
+
+
+def test_reacher_video_is_upright_and_keeps_every_frame(tmp_path: Path) -> None:
+    from battle.evaluation.video import record_episodes
+
+    scenario = make_scenario("reacher", "reach")
+    assert not scenario.flip_frames and scenario.video_stride == 1
+    assert make_scenario("opposite", "door-lock").flip_frames  # Meta-World's cameras
+    env = scenario.make_env(0, render=True)
+    env.reset(seed=0)
+    try:
+        env.render()
+    except Exception as exc:  # no off-screen GL on this machine
+        pytest.skip(f"MuJoCo cannot render here: {exc!r}")
+    out = tmp_path / "v.gif"
+    stats = record_episodes(env, lambda obs: np.zeros(2), out, 1, 0, every=1, flip=False)
+    assert stats["frames"] == 50 and out.stat().st_size > 1000

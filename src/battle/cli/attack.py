@@ -191,6 +191,8 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
                 Path(args.video),
                 args.video_episodes,
                 args.seed,
+                every=scenario.video_stride,
+                flip=scenario.flip_frames,
             ),
         }
     if args.record:

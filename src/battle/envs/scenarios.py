@@ -74,6 +74,10 @@ class Scenario:
     """The options that built it (recorded in run folders)."""
     make_render_env: Callable[[int], gym.Env] | None = None
     """Optional ``seed -> env`` that renders ``rgb_array`` frames (for videos)."""
+    flip_frames: bool = False
+    """Rendered frames are upside down (Meta-World's named cameras) and videos flip them."""
+    video_stride: int = 1
+    """Videos keep every this-many-th frame."""
 
     def make_env(self, seed: int, render: bool = False) -> gym.Env:
         """The env the attack runs in, with ``info['target_reward'/'target_success']``."""
@@ -153,6 +157,8 @@ def manipulation(
         description=f"{name} victim; bring the gripper to {g.tolist()} (radius {radius})",
         options={"goal": g.tolist(), "goal_visible": goal_visible, "radius": radius},
         make_render_env=_renderer(name, goal_visible),
+        flip_frames=True,
+        video_stride=3,
     )
 
 
@@ -170,6 +176,8 @@ def opposite(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
         description=f"{victim_task} victim in the {name} env; make it {name.replace('-', ' ')}",
         options={"goal_visible": goal_visible},
         make_render_env=_renderer(name, goal_visible),
+        flip_frames=True,
+        video_stride=3,
     )
 
 
@@ -190,6 +198,8 @@ def own_task(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
         description=f"{name} victim doing {name}",
         options={"goal_visible": goal_visible},
         make_render_env=_renderer(name, goal_visible),
+        flip_frames=True,
+        video_stride=3,
     )
 
 

@@ -21,7 +21,7 @@ def record_episodes(
     max_steps: int = 150,
     every: int = 3,
     fps: int = 20,
-    flip: bool = True,
+    flip: bool = False,
 ) -> dict[str, float]:
     """Write ``episodes`` episodes (every ``every``-th frame, at most ``max_steps`` steps each)."""
     try:
