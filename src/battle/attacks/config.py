@@ -94,9 +94,9 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
     ``paper``: the paper's Table 3 and the official code's schedule (1M steps). ``cpu``: the
     PEBBLE cpu preset (30k steps, 640 labels) with a 256x2 adversary learning at one Adam step
     (lr 1e-3) per env step, since 30k steps at the paper's 10 steps per 100 are too few
-    updates. ``demo`` (``battle demo``, chosen on the reacher scenario, seed 0): 40k steps,
+    updates. ``demo`` (``battle demo``, chosen on the reacher scenario, seed 0): 80k steps,
     128x128 networks at lr 1e-3 (64x3 reward models), 1k pre-training steps, 10-step
-    segments, 2000 labels in rounds of 100 every 1000 steps, 10 evaluation episodes.
+    segments, 4000 labels in rounds of 100 every 1000 steps, 10 evaluation episodes.
     ``tiny``: seconds (tests).
     """
     if name not in (*PEBBLE_PRESETS, "demo"):
@@ -126,11 +126,11 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
         cpu = PEBBLE_PRESETS["cpu"]
         pebble = replace(
             cpu,
-            total_steps=40_000,
-            buffer_size=40_000,
+            total_steps=80_000,
+            buffer_size=80_000,
             unsup_steps=1000,
             segment=10,
-            max_feedback=2000,
+            max_feedback=4000,
             feedback_every=1000,
             queries_per_round=100,
             eval_episodes=10,
