@@ -36,7 +36,6 @@ from battle.envs.metaworld import FiniteCheck
 from battle.errors import BattleError
 
 REACHER_ID = "Reacher-v5"
-EPISODE_LENGTH = 50
 TASKS = ("reach", "beside")
 BESIDE_BY = 0.1
 """How far beside the target the ``beside`` behaviour aims."""
