@@ -124,3 +124,8 @@ def test_reacher_video_is_upright_and_keeps_every_frame(tmp_path: Path) -> None:
     out = tmp_path / "v.gif"
     stats = record_episodes(env, lambda obs: np.zeros(2), out, 1, 0, every=1, flip=False)
     assert stats["frames"] == 50 and out.stat().st_size > 1000
+
+
+def test_an_option_the_scenario_does_not_take_is_a_clear_error() -> None:
+    with pytest.raises(BattleError, match="'reacher' does not take these options.*goal_visible"):
+        make_scenario("reacher", "beside", goal_visible=True)

@@ -31,6 +31,7 @@ Scenarios hold only a *reference* to their victim (a zoo name, a folder or an ob
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -132,7 +133,12 @@ def make_scenario(name: str, task: str, **options: Any) -> Scenario:
     """Build a registered scenario, with a clear error for an unknown name."""
     if name not in _REGISTRY:
         raise BattleError(f"unknown scenario {name!r}; valid: {', '.join(available_scenarios())}")
-    return _REGISTRY[name](task, **options)
+    factory = _REGISTRY[name]
+    try:
+        inspect.signature(factory).bind(task, **options)
+    except TypeError as exc:
+        raise BattleError(f"scenario {name!r} does not take these options: {exc}") from None
+    return factory(task, **options)
 
 
 def manipulation(
