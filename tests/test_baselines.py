@@ -12,6 +12,7 @@ from safetensors.torch import load_file
 from torch import nn
 
 from battle.attacks.base import RandomAttack, perturb
+from battle.attacks.battle import battle_preset
 from battle.attacks.pa_ad import PAADAttack, actor_delta, load_pa_ad, train_pa_ad
 from battle.attacks.ppo_attack import PPOAttack
 from battle.attacks.rl_config import PAADActorConfig, RLAttackConfig, rl_attack_preset
@@ -204,6 +205,10 @@ def test_presets() -> None:
         rl_attack_preset("paper").ppo.lr == 5e-5 and rl_attack_preset("paper").ppo.minibatch == 32
     )
     assert rl_attack_preset("tiny", oracle=True).oracle
+    # the demo preset compares with BATTLE's demo under one schedule and label budget
+    demo = rl_attack_preset("demo")
+    assert demo.pebble == battle_preset("demo").pebble and demo.pebble.max_feedback == 4000
+    assert demo.attack_eval_episodes == battle_preset("demo").attack_eval_episodes
     with pytest.raises(BattleError):
         rl_attack_preset("huge")
     with pytest.raises(BattleError):

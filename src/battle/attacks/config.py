@@ -99,8 +99,8 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
     segments, 4000 labels in rounds of 100 every 1000 steps, 10 evaluation episodes.
     ``tiny``: seconds (tests).
     """
-    if name not in (*PEBBLE_PRESETS, "demo"):
-        raise BattleError(f"unknown preset {name!r}; valid: {', '.join((*PEBBLE_PRESETS, 'demo'))}")
+    if name not in PEBBLE_PRESETS:
+        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
     if name == "tiny":
         base = BattleConfig(
             pebble=PEBBLE_PRESETS["tiny"],
@@ -123,22 +123,8 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
             attack_eval_episodes=5,
         )
     elif name == "demo":
-        cpu = PEBBLE_PRESETS["cpu"]
-        pebble = replace(
-            cpu,
-            total_steps=80_000,
-            buffer_size=80_000,
-            unsup_steps=1000,
-            segment=10,
-            max_feedback=4000,
-            feedback_every=1000,
-            queries_per_round=100,
-            eval_episodes=10,
-            sac=replace(cpu.sac, hidden=(128, 128), actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3),
-            reward=replace(cpu.reward, hidden=(64, 64, 64)),
-        )
         base = BattleConfig(
-            pebble=pebble,
+            pebble=PEBBLE_PRESETS["demo"],
             adversary_hidden=(128, 128),
             adversary_batch=256,
             adversary_lr=1e-3,

@@ -65,7 +65,10 @@ def rl_attack_preset(name: str, **overrides: Any) -> RLAttackConfig:
     ``paper``: the PEBBLE paper preset (1M steps) and Table 4's PPO (3x256, lr 5e-5,
     rollouts of 2048). ``cpu``: the PEBBLE cpu preset (30k steps, 640 labels) with a 2x256
     PPO at lr 3e-4 on rollouts of 1000 steps (30 updates; Table 4's lr gives almost no
-    learning in 30k steps). ``tiny``: seconds (tests): 300 steps, 16x16 nets, rollouts of 60.
+    learning in 30k steps). ``demo``: BATTLE's demo schedule and label budget (PEBBLE demo
+    preset: 80k steps, 4000 labels, 10-step segments) with a 128x128 PPO at lr 3e-4 on
+    rollouts of 1000 steps (80 updates), so ``battle compare --preset demo`` differs from the
+    demo only in the method. ``tiny``: seconds (tests): 300 steps, 16x16 nets, rollouts of 60.
     """
     if name not in PEBBLE_PRESETS:
         raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
@@ -81,6 +84,12 @@ def rl_attack_preset(name: str, **overrides: Any) -> RLAttackConfig:
             pebble=PEBBLE_PRESETS["cpu"],
             ppo=PPOConfig(hidden=(256, 256), lr=3e-4, rollout_steps=1000),
             attack_eval_episodes=5,
+        )
+    elif name == "demo":
+        base = RLAttackConfig(
+            pebble=PEBBLE_PRESETS["demo"],
+            ppo=PPOConfig(hidden=(128, 128), lr=3e-4, rollout_steps=1000),
+            attack_eval_episodes=10,
         )
     else:
         base = RLAttackConfig()

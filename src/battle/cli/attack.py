@@ -34,7 +34,7 @@ class AttackArgs:
     dims: str = ""
     """Perturbed observation dimensions, e.g. 0-3,36 (empty: all)."""
     preset: str = "cpu"
-    """paper, cpu or tiny."""
+    """paper, cpu, demo or tiny."""
     steps: int = 0
     """Environment steps; 0 keeps the preset's."""
     seed: int = 0

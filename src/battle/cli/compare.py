@@ -46,7 +46,7 @@ class CompareArgs:
     seeds: str = "0,1,2"
     """Comma-separated seeds (one run per method and seed)."""
     preset: str = "cpu"
-    """paper, cpu or tiny (each method's preset of that name)."""
+    """paper, cpu, demo or tiny (each method's preset of that name)."""
     out: str = "runs/compare"
     """Folder of the runs, comparison.md and comparison.png."""
     episodes: int = 0

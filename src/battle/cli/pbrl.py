@@ -26,7 +26,7 @@ class PbrlArgs:
     labels: int = 0
     """Label budget; 0 keeps the preset's."""
     preset: str = "cpu"
-    """paper, cpu or tiny."""
+    """paper, cpu, demo or tiny."""
     steps: int = 0
     """Environment steps; 0 keeps the preset's."""
     oracle: bool = False

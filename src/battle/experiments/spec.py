@@ -32,7 +32,7 @@ METHODS: tuple[str, ...] = (
 random-net (an untrained adversary network's mean perturbation)."""
 
 PRESETS: tuple[str, ...] = tuple(PEBBLE_PRESETS)
-"""Presets every method has: paper, cpu, tiny."""
+"""Presets every method has: paper, cpu, demo, tiny."""
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ class SweepSpec:
     eps: tuple[float, ...] = (0.1,)
     """Threat-model budgets (L-inf radius on raw observations)."""
     preset: str = "cpu"
-    """paper, cpu or tiny (each method's preset of that name)."""
+    """paper, cpu, demo or tiny (each method's preset of that name)."""
     oracle: bool = False
     """Learned methods use the teacher's true target reward instead of preferences."""
 
@@ -108,7 +108,7 @@ class RunSpec:
     eps: float
     """Threat-model budget."""
     preset: str
-    """paper, cpu or tiny."""
+    """paper, cpu, demo or tiny."""
     oracle: bool
     """Learned methods use the true target reward (always False for random)."""
 

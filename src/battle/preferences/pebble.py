@@ -171,8 +171,26 @@ PEBBLE_PRESETS: dict[str, PebbleConfig] = {
         sac=SACConfig(hidden=(32, 32), actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3, batch_size=32),
     ),
 }
+PEBBLE_PRESETS["demo"] = replace(
+    PEBBLE_PRESETS["cpu"],
+    total_steps=80_000,
+    buffer_size=80_000,
+    unsup_steps=1000,
+    segment=10,
+    max_feedback=4000,
+    feedback_every=1000,
+    queries_per_round=100,
+    eval_episodes=10,
+    sac=replace(
+        PEBBLE_PRESETS["cpu"].sac, hidden=(128, 128), actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3
+    ),
+    reward=replace(PEBBLE_PRESETS["cpu"].reward, hidden=(64, 64, 64)),
+)
 """``paper`` (the official code's Meta-World settings), ``cpu`` (~15 min on 2 CPU cores:
-30k steps, 10 rounds of 64 queries, smaller nets) and ``tiny`` (seconds; tests)."""
+30k steps, 10 rounds of 64 queries, smaller nets), ``demo`` (``battle demo``'s schedule,
+chosen on reacher: 80k steps, 1k pre-training steps, 10-step segments, 4000 labels in rounds
+of 100 every 1000 steps, 128x128 SAC at lr 1e-3, 64x3 reward models) and ``tiny`` (seconds;
+tests)."""
 
 
 def pebble_preset(name: str, **overrides: Any) -> PebbleConfig:
