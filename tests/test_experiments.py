@@ -54,6 +54,13 @@ def test_load_and_expand(tmp_path: Path) -> None:
     assert expand(spec) == runs  # stable
 
 
+def test_tasks_are_checked_per_scenario() -> None:
+    spec = spec_from_dict({**TINY, "scenarios": ["reacher"], "tasks": ["reach", "beside"]})
+    assert [r.task for r in expand(spec)] == ["reach", "reach", "beside", "beside"]
+    with pytest.raises(BattleError, match="unknown reacher task 'door-unlock'"):
+        spec_from_dict({**TINY, "scenarios": ["reacher"]})
+
+
 def test_scalar_grid_values() -> None:
     spec = spec_from_dict({**TINY, "seeds": 3, "eps": 0.2})
     assert spec.seeds == (3,) and spec.eps == (0.2,)
@@ -66,6 +73,7 @@ def test_scalar_grid_values() -> None:
         ({"methods": ["battle", "bogus"]}, "bogus"),
         ({"tasks": ["door-opn"]}, "door-opn"),
         ({"scenarios": ["sideways"]}, "sideways"),
+        ({"scenarios": ["opposite", "reacher"]}, "door-unlock' of scenario 'reacher"),
         ({"preset": "huge"}, "huge"),
         ({"seeds": []}, "seeds"),
         ({"methods": []}, "methods"),
@@ -102,7 +110,8 @@ def test_shipped_specs_load_and_expand() -> None:
     for path in paths:
         spec = load_spec(path)
         assert spec.name == path.stem
-        assert spec.preset == ("cpu" if path.stem.endswith("_cpu") else "paper")
+        suffix = path.stem.rsplit("_", 1)[-1]
+        assert spec.preset == (suffix if suffix in ("cpu", "demo") else "paper")
         assert expand(spec)
     assert load_spec(paths[0]).tasks  # figure4: all eight tasks
     assert len(load_spec(next(p for p in paths if p.stem == "figure5_opposite")).tasks) == 8

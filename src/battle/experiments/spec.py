@@ -14,7 +14,7 @@ from typing import Any
 import tomllib
 
 from battle.attacks.base import UNTRAINED_METHODS
-from battle.envs import TASKS, available_scenarios
+from battle.envs import TASKS, available_scenarios, make_scenario
 from battle.errors import BattleError
 from battle.preferences.pebble import PEBBLE_PRESETS
 
@@ -42,9 +42,10 @@ class SweepSpec:
     name: str
     """Name of the sweep (report titles)."""
     scenarios: tuple[str, ...] = ("opposite",)
-    """Scenario families (manipulation, opposite)."""
+    """Registered scenario families (manipulation, opposite, reacher, ...)."""
     tasks: tuple[str, ...] = TASKS
-    """Tasks (a TOML list, or "all" for the paper's eight)."""
+    """Tasks of every scenario (a TOML list, or "all" for the paper's eight Meta-World tasks;
+    reacher: reach, beside)."""
     methods: tuple[str, ...] = ("battle", "sa-rl", "pa-ad", "random")
     """Methods among battle, battle-no-weighting, battle-no-combined, battle-no-intention,
     sa-rl, pa-ad, random, random-net."""
@@ -66,7 +67,7 @@ class SweepSpec:
             if not getattr(self, key):
                 raise BattleError(f"empty grid: spec key {key!r} has no values")
         _check_values("scenario", self.scenarios, tuple(available_scenarios()))
-        _check_values("task", self.tasks, TASKS)
+        _check_tasks(self.scenarios, self.tasks)
         _check_values("method", self.methods, METHODS)
         _check_values("preset", (self.preset,), PRESETS)
         if any(isinstance(s, bool) or not isinstance(s, int) for s in self.seeds):
@@ -83,6 +84,16 @@ class SweepSpec:
             raise BattleError(f"spec key 'eps' must hold numbers >= 0, got {list(self.eps)}")
         if not isinstance(self.oracle, bool):
             raise BattleError(f"spec key 'oracle' must be true or false, got {self.oracle!r}")
+
+
+def _check_tasks(scenarios: tuple[str, ...], tasks: tuple[str, ...]) -> None:
+    """Every task must fit every scenario (the scenario's factory checks it; nothing runs)."""
+    for scenario in scenarios:
+        for task in tasks:
+            try:
+                make_scenario(scenario, task)
+            except BattleError as exc:
+                raise BattleError(f"task {task!r} of scenario {scenario!r}: {exc}") from None
 
 
 def _check_values(kind: str, values: tuple[Any, ...], valid: tuple[str, ...]) -> None:
