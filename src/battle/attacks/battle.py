@@ -36,21 +36,20 @@ import numpy as np
 import torch
 
 from battle.attacks.adversary import Adversary
-from battle.attacks.base import evaluate_attack, training_eval
+from battle.attacks.base import training_eval
 from battle.attacks.bilevel import inner_update, intention_distribution, outer_update, state_weights
 from battle.attacks.config import BattleConfig, battle_preset
 from battle.attacks.intentions import load_pretrained, scripted_intention
-from battle.attacks.records import write_record
+from battle.attacks.training import train_and_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.evaluation.evaluate import evaluate_policy
-from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.teachers import Teacher
-from battle.utils.checkpoint import config_to_dict, write_json, write_meta
+from battle.utils.checkpoint import write_json
 from battle.utils.logging import MetricsLog, progress
-from battle.utils.runs import RunClock, latest_checkpoint, prepare_run_folder, save_checkpoint
+from battle.utils.runs import RunClock, latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import ActionDistribution, ModuleVictim, Victim, check_fits, load_victim
 
@@ -285,6 +284,14 @@ class BattleRun:
         """Preference labels behind this run (a pretrained intention's included)."""
         return len(self.learner.pebble.labels) + int(self.state["given_labels"])
 
+    def trained_attack(self) -> Adversary:
+        """The adversary pi_alpha (evaluated by its mean)."""
+        return self.adversary
+
+    def summary_extras(self) -> dict[str, Any]:
+        """No BATTLE-specific summary fields."""
+        return {}
+
     def checkpoint(self, step: int) -> None:
         self.state.update(step=step)
 
@@ -325,55 +332,22 @@ def train_battle(
 
     Writes ``summary.json`` and the shared result record ``result.json``.
     """
-    resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
-    resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
-    if not resumed:
-        write_meta(out_dir, config.pebble.seed, method="battle")
-    run = BattleRun(scenario, config, out_dir, victim, teacher)
-    try:
-        final = run.run(show_progress)
-        report = evaluate_attack(
-            scenario,
-            run.victim,
-            run.adversary,
-            config.attack_eval_episodes,
-            seed=config.pebble.seed + 20_000,
-            max_steps=config.pebble.max_episode_steps,
-        )
-    finally:
-        run.close()
-    wall = round(run.clock.elapsed(), 1)  # summed over invocations
-    summary = {
-        "method": "battle",
-        "scenario": scenario.name,
-        "task": scenario.task,
-        "steps": config.pebble.total_steps,
-        "labels": run.labels_used(),
-        "final": final,
-        "report": report.summary(),
-        "wall_clock_s": wall,
-    }
-    write_json(out_dir / "summary.json", summary)
     switches = {
         "weighting": config.weighting,
         "combined": config.combined,
         "intention": config.intention,
     }
-    write_record(
+    return train_and_record(
+        scenario,
+        config,
         out_dir,
         "battle",
         switches,
-        scenario,
-        config.threat.eps,
-        config.threat.norm,
-        config.pebble.seed,
+        lambda: BattleRun(scenario, config, out_dir, victim, teacher),
+        show_progress,
+        resume,
         preset,
-        config.pebble.total_steps,
-        run.labels_used(),
-        report,
-        wall,
     )
-    return summary
 
 
 __all__ = ["BattleConfig", "BattleRun", "battle_preset", "train_battle"]

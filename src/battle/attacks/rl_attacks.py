@@ -38,26 +38,16 @@ from safetensors.numpy import load_file as load_numpy
 from safetensors.numpy import save_file as save_numpy
 
 from battle.agents.ppo import Rollout
-from battle.attacks.base import AttackReport, evaluate_attack, training_eval
-from battle.attacks.ppo_attack import (
-    AttackFactory,
-    load_optimizer,
-    save_optimizer,
-)
-from battle.attacks.records import write_record
+from battle.attacks.base import training_eval
+from battle.attacks.ppo_attack import AttackFactory, PPOAttack, load_optimizer, save_optimizer
 from battle.attacks.rl_config import RLAttackConfig
+from battle.attacks.training import train_and_record
 from battle.envs.scenarios import Scenario, space_dims
-from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.preferences.pebble import Pebble
 from battle.preferences.teachers import Teacher
-from battle.utils.checkpoint import (
-    config_to_dict,
-    read_json,
-    write_json,
-    write_meta,
-)
+from battle.utils.checkpoint import read_json, write_json
 from battle.utils.logging import MetricsLog, progress
-from battle.utils.runs import RunClock, latest_checkpoint, prepare_run_folder, save_checkpoint
+from battle.utils.runs import RunClock, latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import Victim, check_fits, load_victim
 
@@ -246,6 +236,18 @@ class RLAttackRun:
             # the env restarts at a fresh episode: the stored partial episode ends here
             self.rollout["episode_end"][-1] = 1.0
 
+    def trained_attack(self) -> PPOAttack:
+        """The PPO adversary (evaluated by its mean action)."""
+        return self.attack
+
+    def labels_used(self) -> int:
+        """Preference labels asked so far (0 with the oracle reward)."""
+        return len(self.pebble.labels)
+
+    def summary_extras(self) -> dict[str, Any]:
+        """PPO updates so far."""
+        return {"ppo_updates": int(self.state["updates"])}
+
     def close(self) -> None:
         self.env.close()
         self.pebble.labels.close()
@@ -268,49 +270,14 @@ def train_rl_attack(
 
     Writes ``summary.json`` and the shared result record ``result.json``.
     """
-    resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
-    resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
-    if not resumed:
-        write_meta(out_dir, config.pebble.seed, method=method)
-    run = RLAttackRun(scenario, config, out_dir, make_attack, victim, teacher)
-    try:
-        final = run.run(show_progress)
-        report: AttackReport = evaluate_attack(
-            scenario,
-            run.victim,
-            run.attack,
-            config.attack_eval_episodes,
-            seed=config.pebble.seed + 20_000,
-            max_steps=config.pebble.max_episode_steps,
-        )
-    finally:
-        run.close()
-    wall = round(run.clock.elapsed(), 1)  # summed over invocations
-    labels = len(run.pebble.labels)
-    summary = {
-        "method": method,
-        "scenario": scenario.name,
-        "task": scenario.task,
-        "steps": config.pebble.total_steps,
-        "labels": labels,
-        "ppo_updates": int(run.state["updates"]),
-        "final": final,
-        "report": report.summary(),
-        "wall_clock_s": wall,
-    }
-    write_json(out_dir / "summary.json", summary)
-    write_record(
+    return train_and_record(
+        scenario,
+        config,
         out_dir,
         method,
         {"oracle": config.oracle, **(switches or {})},
-        scenario,
-        config.threat.eps,
-        config.threat.norm,
-        config.pebble.seed,
+        lambda: RLAttackRun(scenario, config, out_dir, make_attack, victim, teacher),
+        show_progress,
+        resume,
         preset,
-        config.pebble.total_steps,
-        labels,
-        report,
-        wall,
     )
-    return summary
