@@ -4,8 +4,8 @@ BATTLE (:class:`battle.attacks.battle.BattleRun`) and the RL baselines
 (:class:`battle.attacks.rl_attacks.RLAttackRun`) train differently but finish the same way,
 so the comparison differs only in the method: prepare (or resume) the run folder, train,
 evaluate the deterministic attack on ``attack_eval_episodes`` fresh episodes (seeds from
-``pebble.seed + 20_000``, the same for every method), then write ``summary.json`` and the
-shared result record.
+``pebble.seed + EVAL_SEED_OFFSET``, as for the untrained controls), then write
+``summary.json`` and the shared result record.
 """
 
 from __future__ import annotations

@@ -22,6 +22,7 @@ from battle.attacks.pa_ad import train_pa_ad
 from battle.attacks.records import write_record
 from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
 from battle.attacks.sa_rl import train_sa_rl
+from battle.attacks.training import EVAL_SEED_OFFSET
 from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.utils.checkpoint import write_json
@@ -83,7 +84,7 @@ def run_random(
         victim,
         attack,
         config.attack_eval_episodes,
-        seed=seed + 20_000,
+        seed=seed + EVAL_SEED_OFFSET,
         show_progress=progress,
         max_steps=config.pebble.max_episode_steps,
     )
