@@ -200,6 +200,25 @@ def test_crashing_run_is_recorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     assert "without writing result.json" in again["failed"][failed[0]]
 
 
+def test_every_call_into_a_folder_is_named(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(ex, "run_method", _fake_run)
+    spec = spec_from_dict({**TINY, "methods": ["random"]})
+    run_sweep(spec, tmp_path, command="battle sweep tiny.toml --only-seeds 0")
+    md = build_report(tmp_path).read_text()
+    assert "Command:\n\n    battle sweep tiny.toml --only-seeds 0\n" in md
+    run_sweep(spec, tmp_path, command="battle sweep tiny.toml --only-seeds 1")
+    run_sweep(spec, tmp_path, command="battle sweep tiny.toml --only-seeds 1")  # a repeat: once
+    info = read_json(tmp_path / "sweep.json")
+    assert info["commands"] == [
+        "battle sweep tiny.toml --only-seeds 0",
+        "battle sweep tiny.toml --only-seeds 1",
+    ]
+    assert info["command"] == "battle sweep tiny.toml --only-seeds 1"
+    md = build_report(tmp_path).read_text()
+    assert "Commands (every call into this folder, oldest first):" in md
+    assert md.index("--only-seeds 0") < md.index("--only-seeds 1")
+
+
 def test_lock_refuses_second_sweep(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(ex, "run_method", _fake_run)
     spec = spec_from_dict({**TINY, "methods": ["random"]})

@@ -26,7 +26,7 @@ from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
 from battle.errors import BattleError
 from battle.experiments.methods import run_one, run_random
 from battle.experiments.spec import RunSpec, SweepSpec, expand
-from battle.utils.checkpoint import write_json
+from battle.utils.checkpoint import read_json, write_json
 
 LOCK_NAME = ".sweep.lock"
 EXECUTORS = ("local", "ray")
@@ -239,7 +239,9 @@ def run_sweep(
     ``out`` and ``wall_clock_s``. ``num_cpus`` and ``num_gpus`` (a fraction shares a GPU)
     are each ray task's resource request; ``address`` names a running ray cluster (empty:
     start a local instance for this sweep). ``command`` (the command line that ran it) goes
-    into ``sweep.json`` for the report.
+    into ``sweep.json`` for the report, appended to the commands of earlier calls into the
+    same folder (``commands``, oldest first), so a folder filled over several calls (other
+    methods, other seeds) names all of them.
     """
     if executor not in EXECUTORS:
         raise BattleError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
@@ -252,7 +254,13 @@ def run_sweep(
     out.mkdir(parents=True, exist_ok=True)
     started = time.time()
     with sweep_lock(out):
-        info = {"spec": asdict(spec), "runs": [r.name for r in runs], "command": command}
+        commands = _command_history(out / "sweep.json", command)
+        info = {
+            "spec": asdict(spec),
+            "runs": [r.name for r in runs],
+            "command": command,
+            "commands": commands,
+        }
         write_json(out / "sweep.json", info)
         status: dict[str, str] = {}
         todo = []
@@ -273,3 +281,14 @@ def run_sweep(
         "out": str(out),
         "wall_clock_s": round(time.time() - started, 1),
     }
+
+
+def _command_history(sweep_file: Path, command: str) -> list[str]:
+    """Earlier calls' command lines from ``sweep_file`` (if any), then ``command``."""
+    earlier: list[str] = []
+    if sweep_file.is_file():
+        info = read_json(sweep_file)
+        earlier = [str(c) for c in info.get("commands", [info.get("command", "")]) if c]
+    if command and (not earlier or earlier[-1] != command):
+        earlier.append(command)
+    return earlier

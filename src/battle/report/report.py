@@ -174,10 +174,11 @@ def build_report(sweep_dir: str | Path) -> Path:
     if not finished and not failed:
         raise BattleError(f"no result.json or failed.json under {sweep_dir}")
     sweep_file = sweep_dir / "sweep.json"
-    name = read_json(sweep_file)["spec"]["name"] if sweep_file.is_file() else sweep_dir.name
+    info = read_json(sweep_file) if sweep_file.is_file() else {}
+    name = info["spec"]["name"] if info else sweep_dir.name
     presets = sorted({str(r["preset"]) for r in finished})
     seeds = sorted({int(r["seed"]) for r in finished})
-    command = read_json(sweep_file).get("command") if sweep_file.is_file() else None
+    commands = [str(c) for c in info.get("commands", [info.get("command", "")]) if c]
     budgets = sorted({int(r["labels_used"]) for r in finished})
     lines = [
         f"# Sweep report: {name}",
@@ -188,8 +189,11 @@ def build_report(sweep_dir: str | Path) -> Path:
         "success rate of the final attack evaluation, mean ± std over seeds.",
         "",
     ]
-    if command:
-        lines += ["Command:", "", f"    {command}", ""]
+    if len(commands) == 1:
+        lines += ["Command:", "", f"    {commands[0]}", ""]
+    elif commands:
+        lines += ["Commands (every call into this folder, oldest first):", ""]
+        lines += [*(f"    {c}" for c in commands), ""]
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in finished:
         groups.setdefault((str(r["scenario"]), str(r["task"])), []).append(r)
