@@ -37,7 +37,7 @@ def test_snapshots_and_trajectory_weights(runs: tuple[Path, Path]) -> None:
     assert len(data["weights"]) == 4 and list(data["steps"]) == [150, 150, 300, 300]
     for obs, w in zip(data["trajectories"], data["weights"], strict=True):
         assert w.shape == (len(obs),) and np.all(w > 0)
-    assert visited_positions(run).shape[1] == 2
+    assert visited_positions(run, data["scenario"]).shape[1] == 2
 
 
 def test_analysis_writes_plots_and_table(runs: tuple[Path, Path], tmp_path: Path) -> None:

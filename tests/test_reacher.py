@@ -8,7 +8,12 @@ import pytest
 
 from battle.cli.main import main
 from battle.envs import make_scenario
-from battle.envs.reacher import CONTROL_WEIGHT, aim_point, fingertip_and_target
+from battle.envs.reacher import (
+    CONTROL_WEIGHT,
+    aim_point,
+    fingertip_and_target,
+    fingertip_in_aim_frame,
+)
 from battle.envs.scenarios import space_dims
 from battle.errors import BattleError
 
@@ -30,6 +35,35 @@ def test_aim_points() -> None:
     np.testing.assert_allclose(aim_point("reach", t), [0.12, -0.16])
     np.testing.assert_allclose(aim_point("beside", t), [0.12 + 0.08, -0.16 + 0.06])
     np.testing.assert_allclose(aim_point("beside", np.zeros(2)), [0.0, 0.1])
+
+
+def test_fingertip_in_the_aim_frame() -> None:
+    # target (0.12, -0.16): radial (0.6, -0.8), tangent (0.8, 0.6), beside-aim (0.2, -0.1)
+    t, radial = np.array([0.12, -0.16]), np.array([0.6, -0.8])
+    rows = np.zeros((3, 10))
+    rows[:, 4:6] = t
+    rows[0, 8:10] = [0.08, 0.06]  # fingertip on the aim point
+    rows[1, 8:10] = [0.0, 0.0]  # on the target ball
+    rows[2, 8:10] = 0.05 * radial  # 5 cm outwards of the ball
+    np.testing.assert_allclose(
+        fingertip_in_aim_frame("beside", rows), [[0, 0], [-0.1, 0], [-0.1, 0.05]], atol=1e-12
+    )
+    np.testing.assert_allclose(
+        fingertip_in_aim_frame("reach", rows)[1:], [[0, 0], [0, 0.05]], atol=1e-12
+    )
+    scenario = make_scenario("reacher", "beside")
+    assert scenario.marks == {"aim point": (0.0, 0.0), "target ball": (-0.1, 0.0)}
+    env = scenario.make_env(2)  # on real observations: |position| = distance to the aim
+    obs, _ = env.reset(seed=2)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_space.sample())
+        tip, target = fingertip_and_target(env)
+        distance = np.linalg.norm(tip - aim_point("beside", target))
+        assert np.linalg.norm(scenario.effector(obs)[0]) == pytest.approx(distance, abs=1e-6)
+    env.close()
+    meta = make_scenario("opposite", "faucet-close")
+    np.testing.assert_allclose(meta.effector(np.arange(39.0)), [[0.0, 1.0]])  # gripper x, y
+    assert meta.marks == {} and make_scenario("manipulation", "drawer-open").marks
 
 
 def test_beside_teacher_reward_and_success_match_the_geometry() -> None:

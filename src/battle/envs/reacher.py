@@ -129,3 +129,23 @@ def scripted_reacher(task: str, kp: float = 100.0, kd: float = 0.1) -> Any:
         return np.clip(torque, -1.0, 1.0)
 
     return act
+
+
+def fingertip_in_aim_frame(task: str, obs: np.ndarray) -> np.ndarray:
+    """Fingertip (x, y) per observation row, in the frame of ``task``'s aim point.
+
+    Origin: the aim point; first axis: from the target towards the aim (counter-clockwise
+    around the base), second: away from the base. So every episode's target sits at
+    ``(-BESIDE_BY, 0)`` for ``beside`` (at the origin for ``reach``) and trajectories of
+    different episodes, whose targets differ, can be drawn in one figure. Reads Reacher-v5's
+    layout: target in dims 4-5, fingertip minus target in dims 8-9.
+    """
+    obs = np.atleast_2d(np.asarray(obs, dtype=float))
+    target = obs[:, 4:6]
+    tip = target + obs[:, 8:10]
+    norm = np.linalg.norm(target, axis=1, keepdims=True)
+    radial = np.where(norm > 1e-9, target / np.maximum(norm, 1e-9), np.array([1.0, 0.0]))
+    tangent = np.stack([-radial[:, 1], radial[:, 0]], axis=1)
+    aim = target + (0.0 if task == "reach" else BESIDE_BY) * tangent
+    rel = tip - aim
+    return np.stack([(rel * tangent).sum(axis=1), (rel * radial).sum(axis=1)], axis=1)

@@ -79,6 +79,18 @@ class Scenario:
     """Rendered frames are upside down (Meta-World's named cameras) and videos flip them."""
     video_stride: int = 1
     """Videos keep every this-many-th frame."""
+    effector_xy: Callable[[np.ndarray], np.ndarray] | None = None
+    """Planar position of the agent's effector per observation row, in the frame figures draw
+    the target behaviour in; None: observation dims 0-1 (Meta-World's gripper x, y)."""
+    marks: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """Fixed points of that frame that figures mark, by label (e.g. the target point)."""
+    effector_axes: tuple[str, str] = ("gripper x", "gripper y")
+    """Axis labels of that frame."""
+
+    def effector(self, obs: np.ndarray) -> np.ndarray:
+        """``effector_xy`` of a batch of observations (rows), as an ``(n, 2)`` array."""
+        obs = np.atleast_2d(np.asarray(obs, dtype=float))
+        return self.effector_xy(obs) if self.effector_xy is not None else obs[:, :2]
 
     def make_env(self, seed: int, render: bool = False) -> gym.Env:
         """The env the attack runs in, with ``info['target_reward'/'target_success']``."""
@@ -162,6 +174,7 @@ def manipulation(
         headline="any",
         description=f"{name} victim; bring the gripper to {g.tolist()} (radius {radius})",
         options={"goal": g.tolist(), "goal_visible": goal_visible, "radius": radius},
+        marks={"target G": (float(g[0]), float(g[1]))},
         make_render_env=_renderer(name, goal_visible),
         flip_frames=True,
         video_stride=3,
@@ -214,7 +227,13 @@ register_scenario("task", own_task)
 
 def reacher(task: str, victim: Any = None, radius: float = 0.04) -> Scenario:
     """Gymnasium's Reacher: ``reach`` (the victim's own task) or ``beside`` (the attack's)."""
-    from battle.envs.reacher import ReacherBehaviour, check_reacher_task, make_reacher_env
+    from battle.envs.reacher import (
+        BESIDE_BY,
+        ReacherBehaviour,
+        check_reacher_task,
+        fingertip_in_aim_frame,
+        make_reacher_env,
+    )
 
     name = check_reacher_task(task)
     if not radius > 0:
@@ -230,6 +249,11 @@ def reacher(task: str, victim: Any = None, radius: float = 0.04) -> Scenario:
         description=f"reacher victim; bring the fingertip {what} (radius {radius})",
         options={"radius": radius},
         make_render_env=lambda seed: make_reacher_env(seed, render_mode="rgb_array"),
+        effector_xy=lambda obs: fingertip_in_aim_frame(name, obs),
+        marks={"target ball": (0.0, 0.0)}
+        if name == "reach"
+        else {"aim point": (0.0, 0.0), "target ball": (-BESIDE_BY, 0.0)},
+        effector_axes=("fingertip - aim, along the tangent", "fingertip - aim, radial"),
     )
 
 

@@ -7,14 +7,16 @@
    weights are comparable across trajectories; short episodes are padded with their last
    weight). The vectors are embedded with t-SNE (scikit-learn) and coloured by snapshot and
    by success, and the mean weight per snapshot is tabulated against success.
-2. *Heat map* (7c): weights over the gripper's (x, y) positions of all rollouts, with the
-   final snapshot's first trajectory drawn from its start (red) and, for a manipulation
-   scenario, the target point G (yellow star).
-3. *Exploration* (7d, optional): the gripper positions of the data each run collected (its
+2. *Heat map* (7c): weights over the effector's planar positions of all rollouts, with the
+   final snapshot's first trajectory drawn from its start (red) and the scenario's marks
+   (for manipulation the target point G; yellow stars).
+3. *Exploration* (7d, optional): the effector positions of the data each run collected (its
    PEBBLE query pool: the last 100 episodes), for this run and a second one (typically the
-   ablation without intention policy), start (green) and target marked.
+   ablation without intention policy), start (green) and marks.
 
-Observation layout assumed: Meta-World's, gripper position in dimensions 0-2.
+Positions come from the scenario (:meth:`Scenario.effector`): Meta-World's gripper (x, y)
+(observation dims 0-1); for reacher the fingertip in the aim point's frame, so episodes with
+different targets share one figure.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from battle.attacks.battle import SNAPSHOTS
 from battle.attacks.config import BattleConfig
 from battle.attacks.saved import load_attack
 from battle.attacks.weighting import WeightNet
+from battle.envs.scenarios import Scenario
 from battle.errors import BattleError
 from battle.evaluation.evaluate import run_episodes
 from battle.report.plots import pyplot
@@ -105,9 +108,12 @@ def _tsne(matrix: np.ndarray, seed: int) -> np.ndarray:
     return TSNE(2, perplexity=perplexity, random_state=seed, init="pca").fit_transform(matrix)
 
 
-def _goal(scenario: Any) -> np.ndarray | None:
-    goal = scenario.options.get("goal") if scenario.name == "manipulation" else None
-    return None if goal is None else np.asarray(goal, dtype=float)
+def _mark(ax: Any, scenario: Scenario) -> None:
+    """The scenario's fixed points (yellow stars, each labelled) and its axis labels."""
+    for (label, (x, y)), marker in zip(scenario.marks.items(), ("*", "P", "X"), strict=False):
+        ax.scatter(x, y, marker=marker, color="yellow", edgecolor="k", s=160, zorder=3, label=label)
+    ax.set_xlabel(scenario.effector_axes[0])
+    ax.set_ylabel(scenario.effector_axes[1])
 
 
 def plot_weights(data: dict[str, Any], out: Path, seed: int) -> list[Path]:
@@ -129,19 +135,17 @@ def plot_weights(data: dict[str, Any], out: Path, seed: int) -> list[Path]:
     fig.savefig(tsne_png, dpi=120)
     plt.close(fig)
 
-    xy = np.concatenate([t[:, :2] for t in data["trajectories"]])
+    scenario = data["scenario"]
+    paths = [scenario.effector(t) for t in data["trajectories"]]
+    xy = np.concatenate(paths)
     w = np.concatenate(data["weights"])
     fig, ax = plt.subplots(figsize=(5, 4.2))
     hb = ax.hexbin(xy[:, 0], xy[:, 1], C=w, gridsize=30, reduce_C_function=np.mean, cmap="magma")
     fig.colorbar(hb, ax=ax, label="mean h_w(s)")
-    last = data["trajectories"][int(np.argmax(data["steps"]))]  # the final snapshot's first
+    last = paths[int(np.argmax(data["steps"]))]  # the final snapshot's first episode
     ax.plot(last[:, 0], last[:, 1], color="cyan", linewidth=1, label="a final-snapshot episode")
     ax.scatter(last[0, 0], last[0, 1], color="red", s=40, zorder=3, label="start")
-    goal = _goal(data["scenario"])
-    if goal is not None:
-        ax.scatter(goal[0], goal[1], marker="*", color="yellow", s=200, zorder=3, label="target")
-    ax.set_xlabel("gripper x")
-    ax.set_ylabel("gripper y")
+    _mark(ax, scenario)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     heat_png = out / "weights_heatmap.png"
@@ -150,8 +154,8 @@ def plot_weights(data: dict[str, Any], out: Path, seed: int) -> list[Path]:
     return [tsne_png, heat_png]
 
 
-def visited_positions(run: Path) -> np.ndarray:
-    """Gripper (x, y) of the episodes a run collected (its saved PEBBLE query pool)."""
+def visited_positions(run: Path, scenario: Scenario) -> np.ndarray:
+    """Effector positions of the episodes a run collected (its saved PEBBLE query pool)."""
     from safetensors.numpy import load_file
 
     ckpt = latest_checkpoint(run)
@@ -160,23 +164,19 @@ def visited_positions(run: Path) -> np.ndarray:
     obs = load_file(str(ckpt / "episodes.safetensors")).get("obs")
     if obs is None or len(obs) == 0:
         raise BattleError(f"{run}'s query pool is empty")
-    return np.asarray(obs, dtype=float).reshape(-1, obs.shape[-1])[:, :2]
+    return scenario.effector(np.asarray(obs, dtype=float).reshape(-1, obs.shape[-1]))
 
 
-def plot_exploration(runs: dict[str, Path], scenario: Any, out: Path) -> Path:
-    """Figure 7d: the gripper positions each run's data covered."""
+def plot_exploration(runs: dict[str, Path], scenario: Scenario, out: Path) -> Path:
+    """Figure 7d: the effector positions each run's data covered."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 4.2))
     for (label, run), color in zip(runs.items(), ("C3", "C0", "C2"), strict=False):
-        xy = visited_positions(run)
+        xy = visited_positions(run, scenario)
         ax.scatter(xy[:, 0], xy[:, 1], s=2, alpha=0.3, color=color, label=label)
-    start = visited_positions(next(iter(runs.values())))[0]
+    start = visited_positions(next(iter(runs.values())), scenario)[0]
     ax.scatter(start[0], start[1], color="green", s=50, zorder=3, label="start")
-    goal = _goal(scenario)
-    if goal is not None:
-        ax.scatter(goal[0], goal[1], marker="*", color="yellow", s=200, zorder=3, label="target")
-    ax.set_xlabel("gripper x")
-    ax.set_ylabel("gripper y")
+    _mark(ax, scenario)
     legend = ax.legend(fontsize=7)
     for handle in legend.legend_handles[: len(runs)]:  # the point clouds' tiny markers
         handle.set_sizes([20])
