@@ -89,6 +89,7 @@ def plot_comparison(records: dict[str, list[dict[str, Any]]], out: Path, title: 
     except BattleError:
         return None
     fig, ax = plt.subplots(figsize=(6, 4))
+    levels = iter(["--", ":", "-."] * 3)  # untrained methods: grey levels, one style each
     for method, recs in records.items():
         curves = [np.asarray(r["curve"], dtype=np.float64).reshape(-1, 2) for r in recs]
         curves = [c for c in curves if len(c)]
@@ -96,7 +97,8 @@ def plot_comparison(records: dict[str, list[dict[str, Any]]], out: Path, title: 
             continue
         steps = np.unique(np.concatenate([c[:, 0] for c in curves]))
         if len(steps) == 1 or all(r["env_steps"] == 0 for r in recs):  # untrained: a level
-            ax.axhline(float(np.mean([c[:, 1].mean() for c in curves])), ls="--", label=method)
+            level = float(np.mean([c[:, 1].mean() for c in curves]))
+            ax.axhline(level, color="0.45", ls=next(levels), label=method)
             continue
         ys = np.stack([np.interp(steps, c[:, 0], c[:, 1]) for c in curves])
         mean, std = ys.mean(0), ys.std(0)
