@@ -1,0 +1,63 @@
+"""Success vs env steps of the three demo150k faucet-close runs, with clean and random levels.
+
+    .venv/bin/python benchmarks/battle/plot_faucet_close_demo150k.py
+
+Per seed: the in-training attack success (10 episodes, last step) and the intention policy's
+own success; grey levels: the clean victim's and the random attack's last-step rate on the
+30-episode test of the final adversary (`eval30-final.json`), averaged over seeds.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from battle.report.plots import pyplot
+
+BENCH = Path(__file__).resolve().parent
+RUNS = [BENCH / f"demo150k-faucet-close-seed{s}" for s in (1, 2, 3)]
+
+
+def main() -> None:
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    clean, random = [], []
+    for i, run in enumerate(RUNS):
+        rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+        evals = [r for r in rows if "eval/attack_success_last" in r]
+        steps = [r["step"] for r in evals]
+        axes[0].plot(
+            steps,
+            [100 * r["eval/attack_success_last"] for r in evals],
+            f"C{i}-o",
+            ms=3,
+            label=f"seed {i + 1}",
+        )
+        axes[1].plot(
+            steps,
+            [100 * r["eval/intention_success"] for r in evals],
+            f"C{i}-o",
+            ms=3,
+            label=f"seed {i + 1}",
+        )
+        figures = json.loads((run / "eval30-final.json").read_text())["figures"]
+        clean.append(figures["clean"]["success_last"])
+        random.append(figures["random"]["success_last"])
+    for ax in axes:
+        ax.axhline(100 * sum(clean) / 3, color="0.45", ls="--", label="clean victim (30 ep.)")
+        ax.axhline(100 * sum(random) / 3, color="0.45", ls=":", label="random attack (30 ep.)")
+        ax.set_xlabel("environment steps")
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k")
+        ax.set_ylim(-5, 105)
+    axes[0].set_ylabel("success, last step (%)")
+    axes[0].set_title("BATTLE: perturbed victim closes the faucet", fontsize=10)
+    axes[1].set_title("intention policy alone", fontsize=10)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    out = BENCH / "demo150k-faucet-close.png"
+    fig.savefig(out, dpi=120)
+    print(out)
+
+
+if __name__ == "__main__":
+    main()
