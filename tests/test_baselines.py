@@ -262,3 +262,19 @@ def test_compare_mixes_learned_and_oracle_runs_in_parallel(tmp_path: Path) -> No
     assert oracle["labels_used"] == 0 and learned["labels_used"] > 0
     table = (tmp_path / "comparison.md").read_text()
     assert "| sa-rl (oracle) |" in table
+
+
+def test_compare_takes_the_step_and_label_budget(tmp_path: Path) -> None:
+    args = CompareArgs(
+        methods="battle,sa-rl", seeds="0", preset="tiny", out=str(tmp_path), steps=150, labels=16
+    )
+    result = compare(args)
+    for name in ("battle-seed0", "sa-rl-seed0"):
+        record = json.loads((tmp_path / name / "result.json").read_text())
+        assert record["env_steps"] == 150 and 0 < record["labels_used"] <= 16
+        pebble = json.loads((tmp_path / name / "config.json").read_text())["pebble"]
+        assert pebble["total_steps"] == 150 and pebble["max_feedback"] == 16
+    assert "steps 150, labels 16" in (tmp_path / "comparison.md").read_text()
+    assert len(result["rows"]) == 2
+    with pytest.raises(BattleError, match="must be >= 0"):
+        compare(replace(args, steps=-1))

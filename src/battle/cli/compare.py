@@ -51,6 +51,10 @@ class CompareArgs:
     """Folder of the runs, comparison.md and comparison.png."""
     episodes: int = 0
     """Evaluation episodes of every attack; 0 keeps each preset's attack_eval_episodes."""
+    steps: int = 0
+    """Env steps of every learned method; 0 keeps the preset's."""
+    labels: int = 0
+    """Label budget of every learned method (preference methods); 0 keeps the preset's."""
     progress: bool = False
     """Show progress bars."""
 
@@ -85,13 +89,24 @@ def _one_job(args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: s
     """A worker process's job: one run with one thread."""
     torch.set_num_threads(1)
     scenario = make_scenario(args.scenario, args.task)
-    run_one(scenario, method, oracle, seed, args.preset, Path(run_dir), args.episodes)
+    episodes, steps, labels = _budget(args)
+    run_one(
+        scenario, method, oracle, seed, args.preset, Path(run_dir), episodes, False, steps, labels
+    )
     return run_dir
+
+
+def _budget(args: CompareArgs) -> tuple[int, int, int]:
+    """Evaluation episodes, env steps and labels of every run (0: each preset's)."""
+    if min(args.episodes, args.steps, args.labels) < 0:
+        raise BattleError("episodes, steps and labels must be >= 0 (0: the preset's)")
+    return args.episodes, args.steps, args.labels
 
 
 def compare(args: CompareArgs) -> dict[str, Any]:
     """Run every method x seed (skipping finished runs), then write the table and the plot."""
     methods, seeds = args.method_list(), args.seed_list()
+    episodes, steps, labels = _budget(args)
     scenario = make_scenario(args.scenario, args.task)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -108,7 +123,9 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     if args.workers == 1:
         for method, oracle, seed, run_dir in todo:
             show = args.progress
-            run_one(scenario, method, oracle, seed, args.preset, run_dir, args.episodes, show)
+            run_one(
+                scenario, method, oracle, seed, args.preset, run_dir, episodes, show, steps, labels
+            )
     else:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
             jobs = [pool.submit(_one_job, args, m, o, s, str(d)) for m, o, s, d in todo]
@@ -121,7 +138,8 @@ def compare(args: CompareArgs) -> dict[str, Any]:
             run_dir = out / run_name(method, seed, oracle)
             records.setdefault(label, []).append(read_json(run_dir / "result.json"))
     rows = summarise(records)
-    title = f"{args.scenario} {args.task} ({args.preset}, seeds {args.seeds})"
+    extra = "".join(f", {n} {v}" for n, v in (("steps", args.steps), ("labels", args.labels)) if v)
+    title = f"{args.scenario} {args.task} ({args.preset}{extra}, seeds {args.seeds})"
     table = format_comparison(rows, title)
     (out / "comparison.md").write_text(table)
     plot = plot_comparison(records, out / "comparison.png", title)

@@ -25,6 +25,7 @@ from battle.attacks.sa_rl import train_sa_rl
 from battle.attacks.training import EVAL_SEED_OFFSET
 from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
+from battle.preferences.pebble import PebbleConfig
 from battle.utils.checkpoint import write_json
 from battle.utils.logging import MetricsLog
 from battle.utils.seeding import resolve_device, seed_everything
@@ -39,9 +40,21 @@ def run_name(method: str, seed: int, oracle: bool) -> str:
     return f"{method}{suffix}-seed{seed}"
 
 
-def _rl_config(preset: str, seed: int, oracle: bool, episodes: int) -> RLAttackConfig:
+def _budget(pebble: PebbleConfig, seed: int, steps: int, labels: int) -> PebbleConfig:
+    """``pebble`` with ``seed`` and, where non-zero, ``steps`` env steps and ``labels`` labels."""
+    return replace(
+        pebble,
+        seed=seed,
+        total_steps=steps or pebble.total_steps,
+        max_feedback=labels or pebble.max_feedback,
+    )
+
+
+def _rl_config(
+    preset: str, seed: int, oracle: bool, episodes: int, steps: int = 0, labels: int = 0
+) -> RLAttackConfig:
     config = rl_attack_preset(preset, oracle=oracle)
-    config = replace(config, pebble=replace(config.pebble, seed=seed))
+    config = replace(config, pebble=_budget(config.pebble, seed, steps, labels))
     if episodes:
         config = replace(config, attack_eval_episodes=episodes)
     return config
@@ -107,11 +120,14 @@ def run_one(
     out_dir: Path,
     episodes: int = 0,
     progress: bool = False,
+    steps: int = 0,
+    labels: int = 0,
 ) -> None:
     """Train (or evaluate) one method with one seed and its preset into ``out_dir``.
 
     ``oracle``: learned methods use the teacher's true reward; ``episodes`` (0: the preset's)
-    sets every evaluation's episode count.
+    sets every evaluation's episode count; ``steps`` and ``labels`` (0: the preset's) the
+    learned methods' env steps and label budget.
     """
     if method not in METHODS:
         raise BattleError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
@@ -119,14 +135,14 @@ def run_one(
         run_random(scenario, seed, preset, out_dir, episodes, progress, method=method)
     elif method == "battle":
         config = battle_preset(preset)
-        pebble = replace(config.pebble, seed=seed, oracle=oracle or config.pebble.oracle)
-        config = replace(config, pebble=pebble)
+        pebble = _budget(config.pebble, seed, steps, labels)
+        config = replace(config, pebble=replace(pebble, oracle=oracle or pebble.oracle))
         if episodes:
             config = replace(config, attack_eval_episodes=episodes)
         train_battle(scenario, config, out_dir, show_progress=progress, preset=preset)
     else:
         train = train_sa_rl if method == "sa-rl" else train_pa_ad
-        config_rl = _rl_config(preset, seed, oracle, episodes)
+        config_rl = _rl_config(preset, seed, oracle, episodes, steps, labels)
         train(scenario, config_rl, out_dir, show_progress=progress, preset=preset)
 
 
