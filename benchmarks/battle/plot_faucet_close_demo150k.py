@@ -26,20 +26,10 @@ def main() -> None:
         rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
         evals = [r for r in rows if "eval/attack_success_last" in r]
         steps = [r["step"] for r in evals]
-        axes[0].plot(
-            steps,
-            [100 * r["eval/attack_success_last"] for r in evals],
-            f"C{i}-o",
-            ms=3,
-            label=f"seed {i + 1}",
-        )
-        axes[1].plot(
-            steps,
-            [100 * r["eval/intention_success"] for r in evals],
-            f"C{i}-o",
-            ms=3,
-            label=f"seed {i + 1}",
-        )
+        keys = ("eval/attack_success_last", "eval/intention_success")
+        for ax, key in zip(axes, keys, strict=True):
+            ys = [100 * r[key] for r in evals]
+            ax.plot(steps, ys, f"C{i}-o", ms=3, label=f"seed {i + 1}")
         figures = json.loads((run / "eval30-final.json").read_text())["figures"]
         clean.append(figures["clean"]["success_last"])
         random.append(figures["random"]["success_last"])
