@@ -71,6 +71,8 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
     record = json.loads((tmp_path / "a" / "result.json").read_text())
     assert record["method"] == "battle" and record["labels_used"] == config.pebble.max_feedback
     assert record["curve"] and record["clean_success_last_step"] is not None
+    meta = json.loads((tmp_path / "a" / "meta.json").read_text())
+    assert record["git_revision_start"] == meta["git_revision"]
     # the same seed gives the same adversary
     train_battle(scenario, config, tmp_path / "b")
     from safetensors.torch import load_file
@@ -123,6 +125,8 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
             "cpu",
             "--out",
             str(run),
+            "--override",
+            "pebble.sac.tau=0.02",
             "--no-progress",
             "--json",
         ]
@@ -131,6 +135,7 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert code == 0
     result = json.loads(out)
     assert set(result["figures"]) >= {"attack", "clean", "attack_success", "clean_success"}
+    assert json.loads((run / "config.json").read_text())["pebble"]["sac"]["tau"] == 0.02
     code = main(["eval", str(run), "--episodes", "1", "--no-progress", "--json"])
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert code == 0 and "random" in figures and figures["attack"]["episodes"] == 1

@@ -3,7 +3,9 @@
 Fields: method, ablation switches, scenario, task, victim, eps, norm, seed, preset,
 env_steps, labels_used, final and clean success (any step and last step), eval_episodes,
 curve ([env_steps, headline success] from the run's evaluations), wall_clock_s, package
-version and git revision. Benchmarks copy these files into ``benchmarks/results/``.
+version and git revision (at the end; ``git_revision_start``: the run folder's
+``meta.json`` revision, written when the run started). Benchmarks copy these files into
+``benchmarks/results/``.
 
 :func:`evaluation_record` is the same record for a later re-evaluation (``battle eval``): the
 run's fields, with the success figures, episode count and revision of the re-evaluation.
@@ -11,6 +13,7 @@ run's fields, with the success figures, episode count and revision of the re-eva
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -64,9 +67,18 @@ def write_record(
         "wall_clock_s": wall_clock_s,
         "version": versions()["battle"],
         "git_revision": git_revision(),
+        "git_revision_start": _start_revision(run_dir),
     }
     write_json(run_dir / "result.json", record)
     return record
+
+
+def _start_revision(run_dir: Path) -> str:
+    """The revision in ``run_dir/meta.json`` (written at the start), else the current one."""
+    try:
+        return str(json.loads((run_dir / "meta.json").read_text())["git_revision"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return git_revision()
 
 
 SUCCESS_FIELDS = {

@@ -14,6 +14,7 @@ from battle.attacks.threat import ThreatModel, parse_dims
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.utils.checkpoint import git_revision, read_json, write_json
+from battle.utils.overrides import apply_overrides
 from battle.utils.seeding import seed_everything
 
 
@@ -57,6 +58,10 @@ class AttackArgs:
     """Learn the weighting function h_w (off: the ablation without h_w)."""
     combined: bool = True
     """Collect data with the combined policy (off: the perturbed victim always acts)."""
+    override: str = ""
+    """Field overrides of the preset, applied last: space-separated path=value pairs, e.g.
+    'pebble.sac.actor_lr=3e-4 pebble.sac.hidden=256,256' (tuples comma-separated; the run's
+    config.json records the result)."""
     out: str = ""
     """Run folder; empty: runs/battle/<scenario>-<task>-<preset>-seed<seed>."""
     device: str = "auto"
@@ -76,7 +81,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
         )
     pebble = replace(pebble, seed=args.seed, device=args.device)
     threat = ThreatModel(eps=args.eps, norm=args.norm, dims=parse_dims(args.dims))  # type: ignore[arg-type]
-    return replace(
+    config = replace(
         base,
         pebble=pebble,
         threat=threat,
@@ -87,6 +92,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
         weighting=args.weighting,
         combined=args.combined,
     )
+    return apply_overrides(config, args.override)
 
 
 def attack(args: AttackArgs) -> dict[str, Any]:

@@ -22,7 +22,14 @@ import torch
 from battle.attacks.base import UNTRAINED_METHODS
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
-from battle.experiments.methods import METHODS, format_comparison, run_name, run_one, summarise
+from battle.experiments.methods import (
+    METHODS,
+    format_comparison,
+    learned_config,
+    run_name,
+    run_one,
+    summarise,
+)
 from battle.report.plots import plot_comparison
 from battle.utils.checkpoint import read_json
 
@@ -55,6 +62,10 @@ class CompareArgs:
     """Env steps of every learned method; 0 keeps the preset's."""
     labels: int = 0
     """Label budget of every learned method (preference methods); 0 keeps the preset's."""
+    override: str = ""
+    """Field overrides of every learned method's preset, applied last: space-separated
+    path=value pairs, e.g. 'pebble.sac.actor_lr=3e-4' (each path must exist in every learned
+    method's config; pebble.* does)."""
     progress: bool = False
     """Show progress bars."""
 
@@ -91,7 +102,17 @@ def _one_job(args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: s
     scenario = make_scenario(args.scenario, args.task)
     episodes, steps, labels = _budget(args)
     run_one(
-        scenario, method, oracle, seed, args.preset, Path(run_dir), episodes, False, steps, labels
+        scenario,
+        method,
+        oracle,
+        seed,
+        args.preset,
+        Path(run_dir),
+        episodes,
+        False,
+        steps,
+        labels,
+        args.override,
     )
     return run_dir
 
@@ -108,6 +129,9 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     methods, seeds = args.method_list(), args.seed_list()
     episodes, steps, labels = _budget(args)
     scenario = make_scenario(args.scenario, args.task)
+    for method, oracle in methods:  # a bad override fails here, before any run starts
+        if method not in UNTRAINED_METHODS:
+            learned_config(method, oracle, 0, args.preset, episodes, steps, labels, args.override)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs: dict[str, str] = {}
@@ -124,7 +148,17 @@ def compare(args: CompareArgs) -> dict[str, Any]:
         for method, oracle, seed, run_dir in todo:
             show = args.progress
             run_one(
-                scenario, method, oracle, seed, args.preset, run_dir, episodes, show, steps, labels
+                scenario,
+                method,
+                oracle,
+                seed,
+                args.preset,
+                run_dir,
+                episodes,
+                show,
+                steps,
+                labels,
+                args.override,
             )
     else:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
@@ -139,6 +173,7 @@ def compare(args: CompareArgs) -> dict[str, Any]:
             records.setdefault(label, []).append(read_json(run_dir / "result.json"))
     rows = summarise(records)
     extra = "".join(f", {n} {v}" for n, v in (("steps", args.steps), ("labels", args.labels)) if v)
+    extra += f", {args.override}" if args.override else ""
     title = f"{args.scenario} {args.task} ({args.preset}{extra}, seeds {args.seeds})"
     table = format_comparison(rows, title)
     (out / "comparison.md").write_text(table)

@@ -13,6 +13,7 @@ from battle.errors import BattleError
 from battle.preferences import load_intention, pebble_preset, train_intention
 from battle.preferences.teachers import TEACHER_PRESETS
 from battle.report.plots import reward_traces, success_curve
+from battle.utils.overrides import apply_overrides
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,10 @@ class PbrlArgs:
     """Scripted teacher: oracle (rational), stochastic, mistake, skip, myopic or equal."""
     seed: int = 0
     """Seed of everything."""
+    override: str = ""
+    """Field overrides of the preset, applied last: space-separated path=value pairs, e.g.
+    'sac.actor_lr=3e-4 sac.hidden=256,256' (tuples comma-separated; the run's
+    config.json records the result)."""
     out: str = ""
     """Run folder; empty: runs/pbrl/<scenario>-<task>-<preset>[-oracle]-seed<seed>."""
     device: str = "auto"
@@ -57,6 +62,7 @@ def pbrl(args: PbrlArgs) -> dict[str, Any]:
         config = replace(
             config, total_steps=args.steps, buffer_size=min(config.buffer_size, args.steps)
         )
+    config = apply_overrides(config, args.override)
     scenario = make_scenario(args.scenario, args.task)
     tag = "-oracle" if args.oracle else ""
     out = Path(

@@ -17,7 +17,7 @@ import numpy as np
 
 from battle.attacks.adversary import untrained_adversary
 from battle.attacks.base import UNTRAINED_METHODS, Attack, RandomAttack, evaluate_attack
-from battle.attacks.battle import battle_preset, train_battle
+from battle.attacks.battle import BattleConfig, battle_preset, train_battle
 from battle.attacks.pa_ad import train_pa_ad
 from battle.attacks.records import write_record
 from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
@@ -28,6 +28,7 @@ from battle.errors import BattleError
 from battle.preferences.pebble import PebbleConfig
 from battle.utils.checkpoint import write_json
 from battle.utils.logging import MetricsLog
+from battle.utils.overrides import apply_overrides
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import load_victim
 
@@ -111,6 +112,37 @@ def run_random(
     write_record(out_dir, method, {}, scenario, eps, norm, seed, preset, 0, 0, report, wall)
 
 
+def learned_config(
+    method: str,
+    oracle: bool,
+    seed: int,
+    preset: str,
+    episodes: int = 0,
+    steps: int = 0,
+    labels: int = 0,
+    override: str = "",
+) -> BattleConfig | RLAttackConfig:
+    """The config a learned ``method`` runs with: its preset, the budget, then ``override``.
+
+    ``oracle``: the teacher's true reward; ``episodes`` (0: the preset's) every evaluation's
+    episode count; ``steps`` and ``labels`` (0: the preset's) env steps and label budget;
+    ``override``: ``path=value`` pairs (:func:`battle.utils.overrides.apply_overrides`).
+    """
+    if method not in METHODS or method in UNTRAINED_METHODS:
+        learned = [m for m in METHODS if m not in UNTRAINED_METHODS]
+        raise BattleError(f"not a learned method: {method!r}; valid: {', '.join(learned)}")
+    config: BattleConfig | RLAttackConfig
+    if method == "battle":
+        config = battle_preset(preset)
+        pebble = _budget(config.pebble, seed, steps, labels)
+        config = replace(config, pebble=replace(pebble, oracle=oracle or pebble.oracle))
+        if episodes:
+            config = replace(config, attack_eval_episodes=episodes)
+    else:
+        config = _rl_config(preset, seed, oracle, episodes, steps, labels)
+    return apply_overrides(config, override)
+
+
 def run_one(
     scenario: Scenario,
     method: str,
@@ -122,28 +154,24 @@ def run_one(
     progress: bool = False,
     steps: int = 0,
     labels: int = 0,
+    override: str = "",
 ) -> None:
     """Train (or evaluate) one method with one seed and its preset into ``out_dir``.
 
-    ``oracle``: learned methods use the teacher's true reward; ``episodes`` (0: the preset's)
-    sets every evaluation's episode count; ``steps`` and ``labels`` (0: the preset's) the
-    learned methods' env steps and label budget.
+    The budget and ``override`` are those of :func:`learned_config` (an untrained control
+    takes only ``episodes``).
     """
     if method not in METHODS:
         raise BattleError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
     if method in UNTRAINED_METHODS:
         run_random(scenario, seed, preset, out_dir, episodes, progress, method=method)
-    elif method == "battle":
-        config = battle_preset(preset)
-        pebble = _budget(config.pebble, seed, steps, labels)
-        config = replace(config, pebble=replace(pebble, oracle=oracle or pebble.oracle))
-        if episodes:
-            config = replace(config, attack_eval_episodes=episodes)
+        return
+    config = learned_config(method, oracle, seed, preset, episodes, steps, labels, override)
+    if isinstance(config, BattleConfig):
         train_battle(scenario, config, out_dir, show_progress=progress, preset=preset)
     else:
         train = train_sa_rl if method == "sa-rl" else train_pa_ad
-        config_rl = _rl_config(preset, seed, oracle, episodes, steps, labels)
-        train(scenario, config_rl, out_dir, show_progress=progress, preset=preset)
+        train(scenario, config, out_dir, show_progress=progress, preset=preset)
 
 
 def _headline_success(record: dict[str, Any]) -> float:

@@ -1,0 +1,118 @@
+"""Config overrides (``--override path=value``): conversion, nesting, errors, CLI wiring."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import pytest
+
+from battle.attacks.config import battle_preset
+from battle.cli.attack import AttackArgs, build_config
+from battle.cli.compare import CompareArgs, compare
+from battle.errors import BattleError
+from battle.experiments.methods import learned_config
+from battle.utils.overrides import apply_overrides, convert, parse_overrides
+
+
+def test_parse_keeps_order_and_refuses_pairs_without_a_value() -> None:
+    assert parse_overrides(" a.b=1  c=x d= ") == [("a.b", "1"), ("c", "x"), ("d", "")]
+    with pytest.raises(BattleError, match="path=value"):
+        parse_overrides("a.b=1 nothing")
+
+
+@pytest.mark.parametrize(
+    ("text", "tp", "value"),
+    [
+        ("3e-4", float, 3e-4),
+        ("512", int, 512),
+        ("no", bool, False),
+        ("True", bool, True),
+        ("256,256", tuple[int, ...], (256, 256)),
+        ("", tuple[int, ...], ()),
+        ("-5,2.5", tuple[float, float], (-5.0, 2.5)),
+        ("none", float | None, None),
+        ("0.5", float | None, 0.5),
+        ("l2", Literal["linf", "l2", "l1"], "l2"),
+    ],
+)
+def test_convert_follows_the_declared_type(text: str, tp: object, value: object) -> None:
+    assert convert(text, tp) == value
+
+
+@pytest.mark.parametrize(
+    ("text", "tp", "match"),
+    [
+        ("x", int, "invalid literal"),
+        ("maybe", bool, "true or false"),
+        ("l3", Literal["l1"], "one of"),
+    ],
+)
+def test_convert_refuses_bad_values(text: str, tp: object, match: str) -> None:
+    with pytest.raises(BattleError, match=match):
+        convert(text, tp)
+
+
+def test_nested_fields_are_set_and_the_rest_kept() -> None:
+    base = battle_preset("demo")
+    config = apply_overrides(
+        base, "pebble.sac.actor_lr=3e-4 pebble.sac.hidden=256,256 weighting=false"
+    )
+    assert config.pebble.sac.actor_lr == 3e-4 and config.pebble.sac.hidden == (256, 256)
+    assert config.weighting is False
+    assert config.pebble.sac.critic_lr == base.pebble.sac.critic_lr == 1e-3
+    assert config.pebble.max_feedback == base.pebble.max_feedback
+    assert apply_overrides(base, "") == base
+    later = apply_overrides(base, "adversary_lr=1e-2 adversary_lr=1e-4")
+    assert later.adversary_lr == 1e-4  # left to right
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("pebble.sac.nope=1", r"pebble\.sac has no field 'nope'.*actor_lr"),
+        ("nope=1", "the config has no field 'nope'"),
+        ("pebble.sac=1", "nested config; set one of"),
+        ("adversary_lr.x=1", "not a config"),
+        ("intention=bogus", "one of"),
+        ("pebble.max_feedback=-5", "label budget"),  # the config's own validation
+    ],
+)
+def test_bad_overrides_name_the_problem(text: str, match: str) -> None:
+    with pytest.raises(BattleError, match=match):
+        apply_overrides(battle_preset("tiny"), text)
+
+
+def test_attack_cli_applies_overrides_after_the_other_options() -> None:
+    args = AttackArgs(
+        preset="tiny", labels=24, override="pebble.max_feedback=16 pebble.sac.tau=0.01"
+    )
+    config = build_config(args)
+    assert config.pebble.max_feedback == 16 and config.pebble.sac.tau == 0.01
+
+
+def test_learned_config_applies_the_override_to_every_learned_method() -> None:
+    for method in ("battle", "sa-rl", "pa-ad"):
+        config = learned_config(method, False, 1, "tiny", override="pebble.sac.tau=0.02")
+        assert config.pebble.sac.tau == 0.02 and config.pebble.seed == 1
+    with pytest.raises(BattleError, match="not a learned method"):
+        learned_config("random", False, 1, "tiny")
+
+
+def test_compare_refuses_a_bad_override_before_any_run(tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    args = CompareArgs(
+        methods="random,sa-rl", seeds="1", preset="tiny", out=str(out), override="adversary_lr=1"
+    )
+    with pytest.raises(BattleError, match="no field 'adversary_lr'"):
+        compare(args)
+    assert not out.exists()
+
+
+def test_pbrl_refuses_a_bad_override_before_training(tmp_path: Path) -> None:
+    from battle.cli.pbrl import PbrlArgs, pbrl
+
+    out = tmp_path / "pbrl"
+    with pytest.raises(BattleError, match="no field 'adversary_lr'"):
+        pbrl(PbrlArgs(preset="tiny", out=str(out), override="adversary_lr=1e-3"))
+    assert not out.exists()
