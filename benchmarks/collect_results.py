@@ -43,21 +43,34 @@ def find_run(eval_file: Path, figures_run: str) -> Path | None:
     return None
 
 
+def _once(files: list[Path]) -> list[Path]:
+    """``files`` without those reached again through a symlinked folder (a comparison that
+    links a run kept elsewhere): one record per real file, under its real path."""
+    seen: set[Path] = set()
+    kept = []
+    for f in sorted(files, key=lambda f: (f.resolve() != f.absolute(), str(f))):
+        if f.resolve() not in seen:
+            seen.add(f.resolve())
+            kept.append(f)
+    return sorted(kept)
+
+
 def main() -> None:
     RESULTS.mkdir(exist_ok=True)
     for old in RESULTS.glob("*.json"):
         old.unlink()
-    runs = sorted(p.parent for p in BENCH.rglob("result.json") if RESULTS not in p.parents)
+    found = _once([p for p in BENCH.rglob("result.json") if RESULTS not in p.parents])
+    runs = [p.parent for p in found]
     for run in runs:
         shutil.copyfile(run / "result.json", RESULTS / f"{flat_name(run)}.json")
     evaluations = 0
-    for record_file in sorted(BENCH.rglob("record-*.json")):  # from battle eval --record
+    for record_file in _once(list(BENCH.rglob("record-*.json"))):  # from battle eval --record
         if RESULTS in record_file.parents or not (record_file.parent / "result.json").is_file():
             continue
         stem = record_file.stem.removeprefix("record-")
         shutil.copyfile(record_file, RESULTS / f"{flat_name(record_file.parent)}__{stem}.json")
         evaluations += 1
-    for eval_file in sorted(BENCH.rglob("*eval30*.json")):
+    for eval_file in _once(list(BENCH.rglob("*eval30*.json"))):
         recorded = eval_file.parent / f"record-{eval_file.name}"
         if RESULTS in eval_file.parents or eval_file.name.startswith("record-"):
             continue
