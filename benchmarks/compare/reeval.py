@@ -3,9 +3,9 @@
 A comparison's own final evaluation uses its ``--episodes`` (10 in the long Meta-World
 comparisons, to keep the in-training evaluations cheap). This script runs ``battle eval RUN
 --episodes N --seed S --record RUN/record-evalN-seedS.json`` for each learned method's run
-(skipping runs that already have that record), evaluates the random attack once on the same
-episodes, and writes ``reevalN-seedS.md`` (mean +- std over seeds of the headline success,
-with the clean victim and random attack on the same episodes).
+(reusing a record of the same episodes where the run already has one), evaluates the random
+attack once on the same episodes, and writes ``reevalN-seedS.md`` (mean +- std over seeds
+of the headline success, with the clean victim and random attack on the same episodes).
 
 Usage: python benchmarks/compare/reeval.py FOLDER [--episodes 30] [--seed 1000]
 """
@@ -22,12 +22,25 @@ from pathlib import Path
 import numpy as np
 
 
-def _eval(run: Path, episodes: int, seed: int, random: bool) -> dict:
-    record = run / f"record-eval{episodes}-seed{seed}.json"
-    printed = run / f"eval{episodes}-seed{seed}.json"
-    if not record.is_file() or (
-        random and "random" not in json.loads(printed.read_text())["figures"]
-    ):
+def _existing(run: Path, episodes: int, seed: int) -> tuple[Path, Path] | None:
+    """A record (and its printed evaluation) of the final adversary on these episodes."""
+    for record in sorted(run.glob("record-*.json")):
+        r = json.loads(record.read_text())
+        same = r.get("eval_seed") == seed and r.get("eval_episodes") == episodes
+        printed = run / record.name.removeprefix("record-")
+        if same and r.get("snapshot_step") is None and printed.is_file():
+            return record, printed
+    return None
+
+
+def _eval(run: Path, episodes: int, seed: int, random: bool) -> tuple[dict, dict]:
+    """The record and printed figures of ``run``'s final adversary on these episodes."""
+    found = _existing(run, episodes, seed)
+    if found and (not random or "random" in json.loads(found[1].read_text())["figures"]):
+        record, printed = found
+    else:
+        record = run / f"record-eval{episodes}-seed{seed}.json"
+        printed = run / f"eval{episodes}-seed{seed}.json"
         command = ["battle", "eval", str(run), "--episodes", str(episodes), "--seed", str(seed)]
         command += ["--random" if random else "--no-random", "--no-progress", "--json"]
         command += ["--record", str(record)]
@@ -35,7 +48,7 @@ def _eval(run: Path, episodes: int, seed: int, random: bool) -> dict:
         out = subprocess.run(command, check=True, capture_output=True, text=True, env=env).stdout
         printed.write_text(out)
         print(f"evaluated {run.name}", flush=True)
-    return json.loads(record.read_text())
+    return json.loads(record.read_text()), json.loads(printed.read_text())["figures"]
 
 
 def main() -> None:
@@ -49,14 +62,14 @@ def main() -> None:
     if not learned:
         raise SystemExit(f"no finished learned runs in {args.folder}")
     records: dict[str, list[dict]] = defaultdict(list)
+    random = None
     for i, run in enumerate(learned):
-        record = _eval(run, args.episodes, args.seed, random=i == 0)
-        label = run.name.rsplit("-seed", 1)[0]
-        records[label].append(record)
+        record, figures = _eval(run, args.episodes, args.seed, random=i == 0)
+        random = random or figures["random"]
+        records[run.name.rsplit("-seed", 1)[0]].append(record)
     headline = records[next(iter(records))][0]["headline"]
     key = f"final_success_{headline}_step"
-    first = learned[0] / f"eval{args.episodes}-seed{args.seed}.json"
-    random = json.loads(first.read_text())["figures"]["random"][f"success_{headline}"]
+    random = random[f"success_{headline}"]
     lines = [
         f"# Re-evaluation: {args.episodes} episodes, env seed {args.seed} ({headline} step)",
         "",
