@@ -19,7 +19,7 @@ from battle.attacks.records import write_record
 from battle.envs.scenarios import Scenario
 from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.utils.checkpoint import config_to_dict, write_json, write_meta
-from battle.utils.runs import RunClock, prepare_run_folder
+from battle.utils.runs import RunClock, prepare_run_folder, run_lock
 from battle.victims import Victim
 
 if TYPE_CHECKING:
@@ -68,7 +68,27 @@ def train_and_record(
     resume: bool = True,
     preset: str = "",
 ) -> dict[str, Any]:
-    """Train the run ``start()`` builds in ``out_dir``, evaluate it, write its records."""
+    """Train the run ``start()`` builds in ``out_dir``, evaluate it, write its records.
+
+    The folder is locked for the whole call (:func:`battle.utils.runs.run_lock`).
+    """
+    with run_lock(out_dir):
+        return _train_and_record(
+            scenario, config, out_dir, method, switches, start, show_progress, resume, preset
+        )
+
+
+def _train_and_record(
+    scenario: Scenario,
+    config: BattleConfig | RLAttackConfig,
+    out_dir: Path,
+    method: str,
+    switches: dict[str, Any],
+    start: Callable[[], AttackRun],
+    show_progress: bool,
+    resume: bool,
+    preset: str,
+) -> dict[str, Any]:
     resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
     resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
     if not resumed:

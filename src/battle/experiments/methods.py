@@ -29,6 +29,7 @@ from battle.preferences.pebble import PebbleConfig
 from battle.utils.checkpoint import write_json
 from battle.utils.logging import MetricsLog
 from battle.utils.overrides import apply_overrides
+from battle.utils.runs import run_lock
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import load_victim
 
@@ -164,7 +165,8 @@ def run_one(
     if method not in METHODS:
         raise BattleError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
     if method in UNTRAINED_METHODS:
-        run_random(scenario, seed, preset, out_dir, episodes, progress, method=method)
+        with run_lock(out_dir):
+            run_random(scenario, seed, preset, out_dir, episodes, progress, method=method)
         return
     config = learned_config(method, oracle, seed, preset, episodes, steps, labels, override)
     if isinstance(config, BattleConfig):

@@ -59,7 +59,13 @@ from battle.utils.checkpoint import (
     write_meta,
 )
 from battle.utils.logging import MetricsLog, progress
-from battle.utils.runs import RunClock, latest_checkpoint, prepare_run_folder, save_checkpoint
+from battle.utils.runs import (
+    RunClock,
+    latest_checkpoint,
+    prepare_run_folder,
+    run_lock,
+    save_checkpoint,
+)
 from battle.utils.seeding import resolve_device, seed_everything
 
 RESUMABLE_CHANGES: tuple[str, ...] = (
@@ -145,8 +151,21 @@ def train_intention(
 
     ``teacher`` defaults to the scripted teacher of ``config.teacher``. A folder that already
     holds a run is resumed (see the module docstring for what is restored) unless ``resume``
-    is False, which refuses it. Returns the run summary (also written to summary.json).
+    is False, which refuses it. Returns the run summary (also written to summary.json). The
+    folder is locked for the whole call (:func:`battle.utils.runs.run_lock`).
     """
+    with run_lock(out_dir):
+        return _train_intention(scenario, config, out_dir, teacher, show_progress, resume)
+
+
+def _train_intention(
+    scenario: Scenario,
+    config: PebbleConfig,
+    out_dir: Path,
+    teacher: Teacher | None,
+    show_progress: bool,
+    resume: bool,
+) -> dict[str, Any]:
     resumed = prepare_run_folder(
         out_dir, config_to_dict(config), scenario, resume, resumable=RESUMABLE_CHANGES
     )

@@ -3,21 +3,58 @@
 A run folder holds ``config.json``, ``scenario.json``, ``meta.json``, ``metrics.jsonl`` and
 ``checkpoint/``. A checkpoint is written into ``checkpoint.tmp`` and swapped in by renames,
 so a crash at any moment leaves either the old or the new checkpoint readable.
+``.run.lock`` is held (``flock``) while a process trains into the folder: a second process
+pointed at the same folder (two comparisons or sweeps sharing an output folder) fails at
+once instead of writing into the same files; the lock dies with its process.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from battle.errors import BattleError
 from battle.utils.checkpoint import read_json, write_json
 
+try:
+    import fcntl
+except ImportError:  # not POSIX: runs are not locked
+    fcntl = None  # type: ignore[assignment]
+
 STATE_FILE = "state.json"
+LOCK_FILE = ".run.lock"
+
+
+@contextmanager
+def run_lock(out_dir: Path) -> Iterator[None]:
+    """Hold ``out_dir/.run.lock`` for the block; refuse at once if another process holds it."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / LOCK_FILE, "a+") as handle:
+        if fcntl is not None:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                handle.seek(0)
+                owner = handle.read().strip() or "?"
+                raise BattleError(
+                    f"{out_dir} is being trained by another process (pid {owner}); wait for "
+                    "it to finish, or give this run another folder"
+                ) from None
+        handle.seek(0)
+        handle.truncate()
+        handle.write(str(os.getpid()))
+        handle.flush()
+        try:
+            yield
+        finally:
+            if fcntl is not None:
+                fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 class RunClock:
