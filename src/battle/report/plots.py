@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -107,7 +108,7 @@ def plot_comparison(records: dict[str, list[dict[str, Any]]], out: Path, title: 
     ax.set_xlabel("env steps")
     ax.set_ylabel("attack success")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(title)
+    ax.set_title(textwrap.fill(title, 60), fontsize=10)  # long titles wrap, not clip
     ax.legend()
     fig.tight_layout()
     fig.savefig(out, dpi=120)
