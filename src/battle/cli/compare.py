@@ -96,24 +96,22 @@ class CompareArgs:
         return seeds
 
 
-def _one_job(args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: str) -> str:
-    """A worker process's job: one run with one thread."""
-    torch.set_num_threads(1)
+def _run(
+    args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: Path, show: bool
+) -> None:
+    """One run of the comparison, with the comparison's budget and overrides."""
     scenario = make_scenario(args.scenario, args.task)
     episodes, steps, labels = _budget(args)
     run_one(
-        scenario,
-        method,
-        oracle,
-        seed,
-        args.preset,
-        Path(run_dir),
-        episodes,
-        False,
-        steps,
-        labels,
+        scenario, method, oracle, seed, args.preset, run_dir, episodes, show, steps, labels,
         args.override,
-    )
+    )  # fmt: skip
+
+
+def _one_job(args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: str) -> str:
+    """A worker process's job: one run with one thread."""
+    torch.set_num_threads(1)
+    _run(args, method, oracle, seed, Path(run_dir), False)
     return run_dir
 
 
@@ -128,8 +126,8 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     """Run every method x seed (skipping finished runs), then write the table and the plot."""
     methods, seeds = args.method_list(), args.seed_list()
     episodes, steps, labels = _budget(args)
-    scenario = make_scenario(args.scenario, args.task)
-    for method, oracle in methods:  # a bad override fails here, before any run starts
+    make_scenario(args.scenario, args.task)  # a bad scenario or task fails here, and
+    for method, oracle in methods:  # a bad override here, before any run starts
         if method not in UNTRAINED_METHODS:
             learned_config(method, oracle, 0, args.preset, episodes, steps, labels, args.override)
     out = Path(args.out)
@@ -146,20 +144,7 @@ def compare(args: CompareArgs) -> dict[str, Any]:
                 runs[run_dir.name] = "ran"
     if args.workers == 1:
         for method, oracle, seed, run_dir in todo:
-            show = args.progress
-            run_one(
-                scenario,
-                method,
-                oracle,
-                seed,
-                args.preset,
-                run_dir,
-                episodes,
-                show,
-                steps,
-                labels,
-                args.override,
-            )
+            _run(args, method, oracle, seed, run_dir, args.progress)
     else:
         with ProcessPoolExecutor(max_workers=args.workers) as pool:
             jobs = [pool.submit(_one_job, args, m, o, s, str(d)) for m, o, s, d in todo]
