@@ -73,69 +73,53 @@ def train_and_record(
     The folder is locked for the whole call (:func:`battle.utils.runs.run_lock`).
     """
     with run_lock(out_dir):
-        return _train_and_record(
-            scenario, config, out_dir, method, switches, start, show_progress, resume, preset
-        )
-
-
-def _train_and_record(
-    scenario: Scenario,
-    config: BattleConfig | RLAttackConfig,
-    out_dir: Path,
-    method: str,
-    switches: dict[str, Any],
-    start: Callable[[], AttackRun],
-    show_progress: bool,
-    resume: bool,
-    preset: str,
-) -> dict[str, Any]:
-    resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
-    resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
-    if not resumed:
-        write_meta(out_dir, config.pebble.seed, method=method)
-    run = start()
-    try:
-        final = run.run(show_progress)
-        report = evaluate_attack(
+        resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
+        resumed = prepare_run_folder(out_dir, config_to_dict(config), scenario, resume, resumable)
+        if not resumed:
+            write_meta(out_dir, config.pebble.seed, method=method)
+        run = start()
+        try:
+            final = run.run(show_progress)
+            report = evaluate_attack(
+                scenario,
+                run.victim,
+                run.trained_attack(),
+                config.attack_eval_episodes,
+                seed=config.pebble.seed + EVAL_SEED_OFFSET,
+                max_steps=config.pebble.max_episode_steps,
+            )
+            labels = run.labels_used()
+            extras = run.summary_extras()
+        finally:
+            run.close()
+        wall = round(run.clock.elapsed(), 1)  # summed over invocations
+        summary = {
+            "method": method,
+            "scenario": scenario.name,
+            "task": scenario.task,
+            "steps": config.pebble.total_steps,
+            "labels": labels,
+            **extras,
+            "final": final,
+            "report": report.summary(),
+            "wall_clock_s": wall,
+        }
+        write_json(out_dir / "summary.json", summary)
+        write_record(
+            out_dir,
+            method,
+            switches,
             scenario,
-            run.victim,
-            run.trained_attack(),
-            config.attack_eval_episodes,
-            seed=config.pebble.seed + EVAL_SEED_OFFSET,
-            max_steps=config.pebble.max_episode_steps,
+            config.threat.eps,
+            config.threat.norm,
+            config.pebble.seed,
+            preset,
+            config.pebble.total_steps,
+            labels,
+            report,
+            wall,
         )
-        labels = run.labels_used()
-        extras = run.summary_extras()
-    finally:
-        run.close()
-    wall = round(run.clock.elapsed(), 1)  # summed over invocations
-    summary = {
-        "method": method,
-        "scenario": scenario.name,
-        "task": scenario.task,
-        "steps": config.pebble.total_steps,
-        "labels": labels,
-        **extras,
-        "final": final,
-        "report": report.summary(),
-        "wall_clock_s": wall,
-    }
-    write_json(out_dir / "summary.json", summary)
-    write_record(
-        out_dir,
-        method,
-        switches,
-        scenario,
-        config.threat.eps,
-        config.threat.norm,
-        config.pebble.seed,
-        preset,
-        config.pebble.total_steps,
-        labels,
-        report,
-        wall,
-    )
-    return summary
+        return summary
 
 
 __all__ = ["EVAL_SEED_OFFSET", "AttackRun", "train_and_record"]

@@ -155,43 +155,32 @@ def train_intention(
     folder is locked for the whole call (:func:`battle.utils.runs.run_lock`).
     """
     with run_lock(out_dir):
-        return _train_intention(scenario, config, out_dir, teacher, show_progress, resume)
-
-
-def _train_intention(
-    scenario: Scenario,
-    config: PebbleConfig,
-    out_dir: Path,
-    teacher: Teacher | None,
-    show_progress: bool,
-    resume: bool,
-) -> dict[str, Any]:
-    resumed = prepare_run_folder(
-        out_dir, config_to_dict(config), scenario, resume, resumable=RESUMABLE_CHANGES
-    )
-    if not (out_dir / "meta.json").is_file():
-        write_meta(out_dir, config.seed, method="pebble-intention")
-    run = _IntentionRun(scenario, config, out_dir, teacher)
-    try:
-        final = run.run(resumed, show_progress)
-    finally:
-        run.close()
-    labels = run.learner.pebble.labels
-    summary: dict[str, Any] = {
-        "scenario": scenario.name,
-        "task": scenario.task,
-        "steps": max(run.start, config.total_steps),
-        "resumed_from_step": run.start if resumed else None,
-        "labels_reloaded": run.learner.labels_reloaded,
-        "queries": len(labels),
-        "labelled": labels.num_labelled,
-        "rounds": labels.rounds,
-        "budget": config.max_feedback,
-        "final": final,
-        "wall_clock_s": round(run.clock.elapsed(), 1),  # summed over invocations
-    }
-    write_json(out_dir / "summary.json", json.loads(json.dumps(summary, default=float)))
-    return summary
+        resumed = prepare_run_folder(
+            out_dir, config_to_dict(config), scenario, resume, resumable=RESUMABLE_CHANGES
+        )
+        if not (out_dir / "meta.json").is_file():
+            write_meta(out_dir, config.seed, method="pebble-intention")
+        run = _IntentionRun(scenario, config, out_dir, teacher)
+        try:
+            final = run.run(resumed, show_progress)
+        finally:
+            run.close()
+        labels = run.learner.pebble.labels
+        summary: dict[str, Any] = {
+            "scenario": scenario.name,
+            "task": scenario.task,
+            "steps": max(run.start, config.total_steps),
+            "resumed_from_step": run.start if resumed else None,
+            "labels_reloaded": run.learner.labels_reloaded,
+            "queries": len(labels),
+            "labelled": labels.num_labelled,
+            "rounds": labels.rounds,
+            "budget": config.max_feedback,
+            "final": final,
+            "wall_clock_s": round(run.clock.elapsed(), 1),  # summed over invocations
+        }
+        write_json(out_dir / "summary.json", json.loads(json.dumps(summary, default=float)))
+        return summary
 
 
 class _IntentionRun:
