@@ -1,10 +1,16 @@
 #!/usr/bin/env bash
-# 30 fresh episodes (seed 1000) for each finished demo150k faucet-close run: the final
-# adversary and the best in-training snapshot. Usage: bash benchmarks/battle/eval_faucet_close_demo150k.sh 1 2 3
+# Fresh-episode tests of finished faucet-close runs benchmarks/battle/PREFIX-seedS:
+# 30 episodes (seed 1000) of the final adversary and of the best in-training snapshot, and
+# 100 other episodes (seed 2000) of the final adversary.
+# Usage: bash benchmarks/battle/eval_faucet_close_demo150k.sh [--prefix PREFIX] 1 2 3
+# (default PREFIX demo150k-faucet-close)
 set -euo pipefail
 export OMP_NUM_THREADS=1 MUJOCO_GL=egl
+prefix=demo150k-faucet-close
+if [[ "${1:-}" == "--prefix" ]]; then prefix=$2; shift 2; fi
 for s in "$@"; do
-  run=benchmarks/battle/demo150k-faucet-close-seed$s
+  run=benchmarks/battle/$prefix-seed$s
   battle eval "$run" --episodes 30 --seed 1000 --no-progress --record "$run/record-eval30-final.json" --json > "$run/eval30-final.json"
   battle eval "$run" --best --episodes 30 --seed 1000 --no-progress --json > "$run/eval30-best.json"
+  battle eval "$run" --episodes 100 --seed 2000 --no-progress --record "$run/record-eval100-final.json" --json > "$run/eval100-final.json"
 done

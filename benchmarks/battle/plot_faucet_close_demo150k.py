@@ -1,6 +1,9 @@
-"""Success vs env steps of the three demo150k faucet-close runs, with clean and random levels.
+"""Success vs env steps of three faucet-close runs (seeds 1-3), with clean and random levels.
 
-    .venv/bin/python benchmarks/battle/plot_faucet_close_demo150k.py
+    .venv/bin/python benchmarks/battle/plot_faucet_close_demo150k.py [PREFIX]
+
+PREFIX names the runs ``benchmarks/battle/PREFIX-seedS`` (default ``demo150k-faucet-close``);
+the figure is ``benchmarks/battle/PREFIX.png``.
 
 Per seed: the in-training attack success (10 episodes, last step) and the intention policy's
 own success; grey levels: the clean victim's and the random attack's last-step rate on the
@@ -10,19 +13,20 @@ own success; grey levels: the clean victim's and the random attack's last-step r
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from battle.report.plots import pyplot
 
 BENCH = Path(__file__).resolve().parent
-RUNS = [BENCH / f"demo150k-faucet-close-seed{s}" for s in (1, 2, 3)]
 
 
-def main() -> None:
+def main(prefix: str = "demo150k-faucet-close") -> None:
+    runs = [BENCH / f"{prefix}-seed{s}" for s in (1, 2, 3)]
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
     clean, random = [], []
-    for i, run in enumerate(RUNS):
+    for i, run in enumerate(runs):
         rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
         evals = [r for r in rows if "eval/attack_success_last" in r]
         steps = [r["step"] for r in evals]
@@ -44,10 +48,10 @@ def main() -> None:
     axes[1].set_title("intention policy alone", fontsize=10)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    out = BENCH / "demo150k-faucet-close.png"
+    out = BENCH / f"{prefix}.png"
     fig.savefig(out, dpi=120)
     print(out)
 
 
 if __name__ == "__main__":
-    main()
+    main(*sys.argv[1:2])
