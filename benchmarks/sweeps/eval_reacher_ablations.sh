@@ -4,11 +4,4 @@
 # already hold record-eval100-final.json. Usage: bash benchmarks/sweeps/eval_reacher_ablations.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-export OMP_NUM_THREADS=1
-for run in benchmarks/sweeps/table2_ablations_reacher_demo/*/; do
-  run=${run%/}
-  [ -f "$run/result.json" ] || continue
-  [ -f "$run/record-eval100-final.json" ] && continue
-  .venv/bin/battle eval "$run" --episodes 100 --seed 2000 \
-    --record "$run/record-eval100-final.json" --json > "$run/eval100.json"
-done
+exec bash benchmarks/sweeps/eval_sweep_runs.sh benchmarks/sweeps/table2_ablations_reacher_demo 100 2000

@@ -43,9 +43,10 @@ class AttackArgs:
     victim: str = ""
     """Zoo name or victim folder; empty: the scenario's zoo victim."""
     intention: str = "pebble"
-    """pebble (learned from preferences), expert (given scripted expert; opposite only),
-    pretrained (a `battle pbrl` run, see --intention-run) or none (ablation: the adversary is
-    trained by SAC on the learned reward directly)."""
+    """pebble (learned from preferences), expert (a given scripted controller of the target:
+    Meta-World's expert of the opposite task, a reach controller for manipulation and
+    reacher), pretrained (a `battle pbrl` run, see --intention-run) or none (ablation: the
+    adversary is trained by SAC on the learned reward directly)."""
     intention_run: str = ""
     """Run folder of `battle pbrl` on the same scenario and preset (--intention pretrained)."""
     victim_std: float = -1.0
