@@ -94,9 +94,10 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
     )
     reopened.learner.close()
     # resuming a finished run with a longer budget continues from its labels and step
+    saved = json.loads((tmp_path / "a" / "checkpoint" / "state.json").read_text())["elapsed_s"]
     resumed = train_battle(scenario, longer, tmp_path / "a")
     assert resumed["labels"] == 40
-    assert resumed["wall_clock_s"] >= first["wall_clock_s"]  # wall-clock summed over both
+    assert resumed["wall_clock_s"] >= saved > 0  # counts the seconds saved with the checkpoint
     with pytest.raises(BattleError, match="cannot resume"):
         train_battle(scenario, replace(config, adversary_lr=1e-2), tmp_path / "a")
 

@@ -51,6 +51,29 @@ def test_same_seed_same_layouts() -> None:
     assert not np.allclose(firsts[0], firsts[2])
 
 
+def test_cached_tasks_build_the_registered_env() -> None:
+    """The task-list cache builds what gym.make("Meta-World/MT1") builds, step for step."""
+    import warnings
+
+    import metaworld  # noqa: F401
+
+    ours = make_metaworld_env("window-close", seed=11)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        theirs = gym.make(
+            "Meta-World/MT1", env_name="window-close-v3", seed=11, disable_env_checker=True
+        )
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(3, 5, 4))
+    for episode in range(3):
+        seed = 4 if episode == 0 else None
+        o1, o2 = ours.reset(seed=seed)[0], theirs.reset(seed=seed)[0]
+        np.testing.assert_array_equal(o1[:36], o2[:36])
+        for action in actions[episode]:
+            r1, r2 = ours.step(action), theirs.step(action)
+            np.testing.assert_array_equal(r1[0][:36], r2[0][:36])
+            assert r1[1] == r2[1]
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_success_predicate_matches_metaworld(task: str) -> None:
     """Our state predicate agrees with Meta-World's info['success'] on expert and noisy steps."""

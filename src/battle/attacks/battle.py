@@ -37,7 +37,14 @@ import torch
 
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import training_eval
-from battle.attacks.bilevel import inner_update, intention_distribution, outer_update, state_weights
+from battle.attacks.bilevel import (
+    inner_update,
+    intention_distribution,
+    min_critic,
+    outer_update,
+    sharpened_target,
+    state_weights,
+)
 from battle.attacks.config import BattleConfig, battle_preset
 from battle.attacks.intentions import load_pretrained, scripted_intention
 from battle.attacks.training import train_and_record
@@ -119,6 +126,8 @@ class BattleRun:
         self.last_delta = np.zeros(obs_dim, dtype=np.float32)
         self.weight_net = WeightNet(obs_dim, config.weight_hidden).to(self.device)
         self.weight_opt = torch.optim.Adam(self.weight_net.parameters(), lr=config.weight_lr)
+        self.critic = min_critic(self.learner.agent)
+        """The intention's min(Q1, Q2), for ``BattleConfig.critic_weight``."""
         self.expert = None
         self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), dtype=np.float32)
         if config.intention == "expert":
@@ -179,6 +188,8 @@ class BattleRun:
                         state_weights(weight_net, obs),
                         obs,
                         cfg.loss_dims,
+                        self.critic,
+                        cfg.critic_weight,
                     )
                 )
             metrics["attack/inner_loss"] = float(np.mean(losses))
@@ -195,13 +206,17 @@ class BattleRun:
                 cfg.eta,
                 self.generator,
                 cfg.loss_dims,
+                self.target(obs, idx),
             )
         return metrics
 
     def target(self, obs: torch.Tensor, idx: np.ndarray) -> ActionDistribution:
         """The intention policy's action distribution at replay states ``idx``."""
         if self.expert is None:
-            return intention_distribution(self.learner.agent.actor, obs)
+            dist = intention_distribution(self.learner.agent.actor, obs)
+            if self.config.target_gain > 0:
+                return sharpened_target(dist, self.config.target_gain, self.config.expert_std)
+            return dist
         act = torch.as_tensor(self.expert_actions[idx], device=self.device)
         return ActionDistribution(act, torch.full_like(act, self.config.expert_std), squashed=False)
 

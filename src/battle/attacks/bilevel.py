@@ -13,7 +13,14 @@ import torch
 from battle.agents.networks import TanhGaussianActor
 from battle.agents.sac import SAC
 from battle.attacks.adversary import Adversary
-from battle.attacks.meta import OuterNoise, detached_params, inner_loss, meta_gradient
+from battle.attacks.meta import (
+    Critic,
+    OuterNoise,
+    critic_term,
+    detached_params,
+    inner_loss,
+    meta_gradient,
+)
 from battle.attacks.weighting import WeightNet, normalise_weights
 from battle.victims.base import ActionDistribution, Victim
 
@@ -23,6 +30,16 @@ def intention_distribution(actor: TanhGaussianActor, obs: torch.Tensor) -> Actio
     with torch.no_grad():
         loc, log_std = actor(obs)
     return ActionDistribution(loc, log_std.exp(), squashed=True)
+
+
+def sharpened_target(dist: ActionDistribution, gain: float, std: float) -> ActionDistribution:
+    """``clip(gain * tanh(loc), -1, 1)`` as a deterministic target of fixed ``std``.
+
+    See ``BattleConfig.target_gain``: the intention's mean action, scaled up, in the form of a
+    given expert's target (action-space Gaussian, ``squashed=False``).
+    """
+    act = (gain * torch.tanh(dist.loc)).clamp(-1.0, 1.0)
+    return ActionDistribution(act, torch.full_like(act, std), squashed=False)
 
 
 def state_weights(weight_net: WeightNet | None, obs: torch.Tensor) -> torch.Tensor:
@@ -40,12 +57,35 @@ def inner_update(
     weights: torch.Tensor,
     obs: torch.Tensor,
     dims: Sequence[int] | None = None,
+    critic: Critic | None = None,
+    critic_weight: float = 0.0,
 ) -> float:
-    """One Adam step of pi_alpha on the weighted KL to the intention policy (eq. 6)."""
+    """One Adam step of pi_alpha on the weighted KL to the intention policy (eq. 6).
+
+    With ``critic_weight`` > 0 the loss adds ``critic_weight`` times the critic term
+    (:func:`battle.attacks.meta.critic_term`, the intention's normalised -Q of the perturbed
+    victim's action); the returned value is the KL part alone.
+    """
     params: dict[str, torch.Tensor] = dict(adversary.net.named_parameters())
     loss = inner_loss(adversary.net, params, weights, obs, victim, target, adversary.threat, dims)
-    adversary.step(loss)
+    total = loss
+    if critic_weight > 0:
+        if critic is None:
+            raise ValueError("critic_weight > 0 needs the intention's critic")
+        guide = critic_term(adversary.net, params, obs, victim, critic, adversary.threat)
+        total = loss + critic_weight * guide
+    adversary.step(total)
     return float(loss.detach())
+
+
+def min_critic(intention: SAC) -> Critic:
+    """The intention's clipped double-Q, ``min(Q1, Q2)``, as one function."""
+
+    def critic(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        q1, q2 = intention.critic(s, a)
+        return torch.min(q1, q2)
+
+    return critic
 
 
 def outer_update(
@@ -58,18 +98,19 @@ def outer_update(
     eta: float,
     generator: torch.Generator | None,
     dims: Sequence[int] | None = None,
+    target: ActionDistribution | None = None,
 ) -> float:
-    """One Adam step of h_w along the meta-gradient of J through the lookahead (eqs. 7-9)."""
-    target = intention_distribution(intention.actor, obs)
+    """One Adam step of h_w along the meta-gradient of J through the lookahead (eqs. 7-9).
+
+    ``target``: the inner loss's target at ``obs`` (None: the intention's distribution).
+    """
+    if target is None:
+        target = intention_distribution(intention.actor, obs)
     noise = OuterNoise(
         torch.randn(obs.shape, generator=generator, device=obs.device),
         torch.randn(target.loc.shape, generator=generator, device=obs.device),
     )
-
-    def critic(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        q1, q2 = intention.critic(s, a)
-        return torch.min(q1, q2)
-
+    critic = min_critic(intention)
     grads, value = meta_gradient(
         adversary.net,
         detached_params(adversary.net),

@@ -60,8 +60,21 @@ class BattleConfig:
     """Action dimensions the inner KL compares (empty: all, as in the paper). An analysis
     option for targets that leave some actuators free, e.g. (0, 1, 2) for a Meta-World reach
     target, which does not need the gripper (dimension 3) the intention policy moves at will."""
+    critic_weight: float = 0.0
+    """Weight of a critic term in the adversary's loss (0: the paper's inner loss alone). With
+    c > 0 the adversary minimises ``L_att + c * (-Q(s, a_victim(s~)) / mean|Q|)``, the value
+    part of the outer objective (eq. 7) with the intention's critic applied to pi_alpha
+    directly: a pull towards actions the intention values where the KL target is not matched
+    (see docs/attack.md). Needs a learned or pretrained intention (its critic)."""
+    target_gain: float = 0.0
+    """0: the inner loss's target is the intention policy's distribution (the paper). g > 0:
+    it is the intention's mean action scaled by g and clipped to [-1, 1], a deterministic
+    target of std ``expert_std`` (the form a given scripted expert takes): the learned
+    intention's direction at the speed of a saturating controller. Beyond the paper, for
+    intentions whose actions are small (see docs/attack.md)."""
     expert_std: float = 0.1
-    """Fixed std of the given expert intention's action distribution."""
+    """Fixed std of a deterministic target: the given expert's, or the sharpened intention's
+    (``target_gain``)."""
     attack_eval_episodes: int = 10
     """Episodes of each attack evaluation (the victim under the deterministic adversary)."""
 
@@ -71,6 +84,20 @@ class BattleConfig:
                 raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
         if any(d < 0 for d in self.loss_dims) or len(set(self.loss_dims)) != len(self.loss_dims):
             raise BattleError(f"loss_dims must be distinct and >= 0, got {list(self.loss_dims)}")
+        if self.critic_weight < 0:
+            raise BattleError(f"critic_weight must be >= 0, got {self.critic_weight}")
+        if self.critic_weight > 0 and self.intention not in ("pebble", "pretrained"):
+            raise BattleError(
+                f"critic_weight > 0 needs the intention's critic: intention {self.intention!r} "
+                "has none (use pebble or pretrained)"
+            )
+        if self.target_gain < 0:
+            raise BattleError(f"target_gain must be >= 0, got {self.target_gain}")
+        if self.target_gain > 0 and self.intention not in ("pebble", "pretrained"):
+            raise BattleError(
+                f"target_gain > 0 sharpens a learned intention: intention {self.intention!r} "
+                "has none (use pebble or pretrained)"
+            )
         if self.victim_std < 0:
             raise BattleError(f"victim_std must be >= 0, got {self.victim_std}")
         if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):

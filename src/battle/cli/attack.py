@@ -55,6 +55,12 @@ class AttackArgs:
     loss_dims: str = ""
     """Action dimensions the inner KL compares, e.g. 0-2 (empty: all; Meta-World's gripper is
     dimension 3, which a reach target does not need)."""
+    critic_weight: float = -1.0
+    """Weight of the intention critic's -Q term in the adversary's loss (0: the paper's KL
+    alone; see docs/attack.md); -1 keeps the preset's."""
+    target_gain: float = -1.0
+    """0: the KL target is the intention's distribution (the paper); g > 0: its mean action
+    times g, clipped, as a deterministic target (see docs/attack.md); -1 keeps the preset's."""
     weighting: bool = True
     """Learn the weighting function h_w (off: the ablation without h_w)."""
     combined: bool = True
@@ -90,6 +96,8 @@ def build_config(args: AttackArgs) -> BattleConfig:
         intention_run=args.intention_run,
         victim_std=base.victim_std if args.victim_std < 0 else args.victim_std,
         loss_dims=parse_dims(args.loss_dims),
+        critic_weight=base.critic_weight if args.critic_weight < 0 else args.critic_weight,
+        target_gain=base.target_gain if args.target_gain < 0 else args.target_gain,
         weighting=args.weighting,
         combined=args.combined,
     )

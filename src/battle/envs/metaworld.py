@@ -8,6 +8,7 @@ terminate early; a task's success is a per-step predicate of the simulator state
 
 from __future__ import annotations
 
+import functools
 import os
 import warnings
 from collections.abc import Callable
@@ -102,10 +103,12 @@ def make_metaworld_env(
     """Build a Meta-World MT1 env for ``task``: 50 layouts drawn from ``seed``, one per reset.
 
     The same ``seed`` gives the same sequence of layouts; call ``reset(seed=...)`` once to
-    fix the order in which they are drawn.
+    fix the order in which they are drawn. The env is the one ``gym.make("Meta-World/MT1")``
+    builds, from the same task list; that list (50 resets of a scratch env, most of the cost
+    of building an env) is drawn once per ``(task, seed)`` and process.
     """
     name = check_task(task)
-    kwargs: dict[str, Any] = {"env_name": f"{name}-v3", "seed": seed}
+    kwargs: dict[str, Any] = {}
     if render_mode is not None:
         kwargs.update(render_mode=render_mode, camera_name=camera_name, width=width, height=height)
         # headless machines have no window system: render off-screen through EGL unless the
@@ -113,10 +116,30 @@ def make_metaworld_env(
         os.environ.setdefault("MUJOCO_GL", "egl")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        import metaworld  # noqa: F401  (registers the Meta-World/* ids)
+        import metaworld
 
-        env = gym.make("Meta-World/MT1", disable_env_checker=True, **kwargs)
+        build = getattr(metaworld, "_init_each_env", None)
+        if build is None:  # a Meta-World without the helper: the registered (uncached) way
+            env = gym.make(
+                "Meta-World/MT1",
+                env_name=f"{name}-v3",
+                seed=seed,
+                disable_env_checker=True,
+                **kwargs,
+            )
+        else:
+            env_cls, tasks = _mt1_tasks(name, seed)
+            env = build(env_cls=env_cls, tasks=list(tasks), seed=seed, num_tasks=1, **kwargs)
     return FiniteCheck(GoalVisibility(env, goal_visible))
+
+
+@functools.lru_cache(maxsize=32)
+def _mt1_tasks(name: str, seed: int) -> tuple[Any, tuple[Any, ...]]:
+    """The env class and the 50 tasks of Meta-World's MT1 benchmark for ``name`` and ``seed``."""
+    import metaworld
+
+    benchmark = metaworld.MT1(f"{name}-v3", seed=seed)
+    return benchmark.train_classes[f"{name}-v3"], tuple(benchmark.train_tasks)
 
 
 def scripted_expert(task: str) -> Callable[[np.ndarray], np.ndarray]:
