@@ -84,20 +84,19 @@ class BattleConfig:
                 raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
         if any(d < 0 for d in self.loss_dims) or len(set(self.loss_dims)) != len(self.loss_dims):
             raise BattleError(f"loss_dims must be distinct and >= 0, got {list(self.loss_dims)}")
-        if self.critic_weight < 0:
-            raise BattleError(f"critic_weight must be >= 0, got {self.critic_weight}")
-        if self.critic_weight > 0 and self.intention not in ("pebble", "pretrained"):
-            raise BattleError(
-                f"critic_weight > 0 needs the intention's critic: intention {self.intention!r} "
-                "has none (use pebble or pretrained)"
-            )
-        if self.target_gain < 0:
-            raise BattleError(f"target_gain must be >= 0, got {self.target_gain}")
-        if self.target_gain > 0 and self.intention not in ("pebble", "pretrained"):
-            raise BattleError(
-                f"target_gain > 0 sharpens a learned intention: intention {self.intention!r} "
-                "has none (use pebble or pretrained)"
-            )
+        uses = {
+            "critic_weight": "needs the intention's critic",
+            "target_gain": "sharpens a learned intention",
+        }
+        for name, needs in uses.items():
+            value = getattr(self, name)
+            if value < 0:
+                raise BattleError(f"{name} must be >= 0, got {value}")
+            if value > 0 and self.intention not in ("pebble", "pretrained"):
+                raise BattleError(
+                    f"{name} > 0 {needs}: intention {self.intention!r} has none "
+                    "(use pebble or pretrained)"
+                )
         if self.victim_std < 0:
             raise BattleError(f"victim_std must be >= 0, got {self.victim_std}")
         if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):
