@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from battle.attacks import battle as battle_module
-from battle.attacks.bilevel import intention_distribution
+from battle.attacks.bilevel import intention_distribution, sharpened_target
 from battle.cli.main import main
 from battle.victims.base import ActionDistribution
 
@@ -27,8 +27,7 @@ from battle.victims.base import ActionDistribution
 def sharpened(gain: float):  # type: ignore[no-untyped-def]
     def target(self, obs: torch.Tensor, idx: np.ndarray) -> ActionDistribution:  # type: ignore[no-untyped-def]
         dist = intention_distribution(self.learner.agent.actor, obs)
-        act = (gain * torch.tanh(dist.loc)).clamp(-1.0, 1.0)
-        return ActionDistribution(act, torch.full_like(act, self.config.expert_std), squashed=False)
+        return sharpened_target(dist, gain, self.config.expert_std)
 
     return target
 
