@@ -142,6 +142,7 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert code == 0 and "random" in figures and figures["attack"]["episodes"] == 1
     assert np.isfinite(figures["attack"]["mean_target_return"])
     first = sorted((run / "snapshots").glob("step*"))[0]
+    assert (first / "intention_actor.safetensors").is_file()
     step = str(int(first.name.removeprefix("step")))
     code = main(["eval", str(run), "--snapshot", step, "--episodes", "1", "--no-random", "--json"])
     assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1

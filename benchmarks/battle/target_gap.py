@@ -1,14 +1,17 @@
 """How close does a manipulation attack bring the victim's actions to its KL target, and how
 good is that target? For a saved BATTLE run on the manipulation scenario.
 
-    python benchmarks/battle/target_gap.py RUN [--episodes 3] [--seed 123]
+    python benchmarks/battle/target_gap.py RUN [--episodes 3] [--seed 123] [--snapshot STEP]
 
 Rolls out the attacked victim (deterministic adversary and victim) and prints, over the
 states it visits, per action dimension: the mean action of the intention policy (the run's
 SAC actor), of the scripted reach controller (`--intention expert`'s target), of the
 attacked victim and of the clean victim; the cosine of each arm action (dims 0-2) with the
 direction to G; and the mean absolute gap of the attacked and clean victim to each target.
-Ends with the closest approach of the tool-centre point to G per episode.
+Ends with the closest approach of the tool-centre point to G per episode. `--snapshot STEP`
+rolls out the adversary saved at that step instead of the final one, with the intention
+policy of that step where the snapshot holds it (runs from session 12 on; older snapshots keep
+only the adversary, and the intention row is then the run's final intention policy).
 """
 
 from __future__ import annotations
@@ -21,10 +24,11 @@ import torch
 
 from battle.agents.sac import SAC
 from battle.attacks.base import perturb
+from battle.attacks.battle import INTENTION_SNAPSHOT
 from battle.attacks.config import BattleConfig
-from battle.attacks.saved import load_attack
+from battle.attacks.saved import load_attack, snapshot_folder
 from battle.evaluation.evaluate import run_episodes
-from battle.utils.checkpoint import config_from_dict, read_json
+from battle.utils.checkpoint import config_from_dict, load_weights, read_json
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -36,14 +40,21 @@ def main() -> None:
     parser.add_argument("run", type=Path)
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=123)
+    parser.add_argument("--snapshot", type=int, default=0)
     args = parser.parse_args()
-    scenario, victim, adversary = load_attack(args.run)
+    snapshot = snapshot_folder(args.run, args.snapshot) if args.snapshot else None
+    scenario, victim, adversary = load_attack(args.run, snapshot)
     if scenario.name != "manipulation":
         raise SystemExit("target_gap.py needs a manipulation run (a reach target G)")
     goal = np.asarray(scenario.options["goal"], dtype=np.float64)
     config = config_from_dict(BattleConfig, read_json(args.run / "config.json"))
     agent = SAC(victim.obs_dim, victim.act_dim, config.pebble.sac, torch.device("cpu"))
     agent.load(args.run / "checkpoint")
+    if snapshot is not None and (snapshot / INTENTION_SNAPSHOT).is_file():
+        load_weights(snapshot / INTENTION_SNAPSHOT, agent.actor)
+        print(f"intention policy of the snapshot at step {args.snapshot}")
+    elif snapshot is not None:
+        print("snapshot without an intention policy: the intention row is the final one")
 
     def attacked(obs: np.ndarray) -> np.ndarray:
         s = torch.as_tensor(obs, dtype=torch.float32)[None]

@@ -54,13 +54,15 @@ from battle.errors import BattleError
 from battle.evaluation.evaluate import evaluate_policy
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.teachers import Teacher
-from battle.utils.checkpoint import write_json
+from battle.utils.checkpoint import save_weights, write_json
 from battle.utils.logging import MetricsLog, progress
 from battle.utils.runs import RunClock, latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import ActionDistribution, ModuleVictim, Victim, check_fits, load_victim
 
 SNAPSHOTS = "snapshots"
+INTENTION_SNAPSHOT = "intention_actor.safetensors"
+"""Beside each adversary snapshot of a run with a learned intention: that intention's actor."""
 """Run-folder subfolder with the adversary at every evaluation (the Figure 7 analysis)."""
 
 
@@ -258,7 +260,7 @@ class BattleRun:
                     log.write(step, **metrics)
                 if pc.eval_episodes and step % pc.eval_every == 0:
                     log.write(step, **self.evaluate(cfg.attack_eval_episodes))
-                    self.adversary.save(self.out_dir / SNAPSHOTS / f"step{step:08d}")
+                    self.snapshot(self.out_dir / SNAPSHOTS / f"step{step:08d}")
                 if step % pc.checkpoint_every == 0:
                     self.checkpoint(step)
                 bar.update(1)
@@ -270,6 +272,12 @@ class BattleRun:
         return final
 
     # --- evaluation and checkpoints -----------------------------------------------------------
+
+    def snapshot(self, folder: Path) -> None:
+        """The adversary as evaluated now and, if PEBBLE learns one, the intention's actor."""
+        self.adversary.save(folder)
+        if self.config.intention == "pebble":
+            save_weights(folder / INTENTION_SNAPSHOT, self.learner.agent.actor)
 
     def evaluate(self, episodes: int) -> dict[str, float]:
         """The attack's success and, with a learned intention, the intention policy's own."""
