@@ -32,7 +32,8 @@ def main() -> None:
         steps = [r["step"] for r in evals]
         keys = (f"eval/attack_success_{args.key}", "eval/intention_success")
         for ax, key in zip(axes, keys, strict=True):
-            ax.plot(steps, [100 * r[key] for r in evals], f"C{i}-o", ms=3, label=run.name)
+            if all(key in r for r in evals):  # no intention panel for --intention none runs
+                ax.plot(steps, [100 * r[key] for r in evals], f"C{i % 10}-o", ms=3, label=run.name)
         test = run / "eval30-final.json"
         if test.is_file():
             figures = json.loads(test.read_text())["figures"]
