@@ -61,9 +61,9 @@ from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import ActionDistribution, ModuleVictim, Victim, check_fits, load_victim
 
 SNAPSHOTS = "snapshots"
+"""Run-folder subfolder with the adversary at every evaluation (the Figure 7 analysis)."""
 INTENTION_SNAPSHOT = "intention_actor.safetensors"
 """Beside each adversary snapshot of a run with a learned intention: that intention's actor."""
-"""Run-folder subfolder with the adversary at every evaluation (the Figure 7 analysis)."""
 
 
 class BattleRun:
