@@ -7,10 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file
 
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import RandomAttack, perturb
 from battle.attacks.battle import BattleConfig, BattleRun, battle_preset, train_battle
+from battle.attacks.saved import load_attack, load_intention
 from battle.attacks.threat import ThreatModel
 from battle.cli.main import main
 from battle.envs.scenarios import make_scenario
@@ -143,6 +145,11 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert np.isfinite(figures["attack"]["mean_target_return"])
     first = sorted((run / "snapshots").glob("step*"))[0]
     assert (first / "intention_actor.safetensors").is_file()
+    _, victim, _ = load_attack(run)
+    agent, own = load_intention(run, victim.obs_dim, victim.act_dim, first)
+    saved = load_file(str(first / "intention_actor.safetensors"))
+    assert own and all(torch.equal(v, saved[k]) for k, v in agent.actor.state_dict().items())
+    assert not load_intention(run, victim.obs_dim, victim.act_dim)[1]
     step = str(int(first.name.removeprefix("step")))
     code = main(["eval", str(run), "--snapshot", step, "--episodes", "1", "--no-random", "--json"])
     assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1

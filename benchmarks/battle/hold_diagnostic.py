@@ -20,12 +20,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from battle.agents.sac import SAC
 from battle.attacks.base import perturb
-from battle.attacks.battle import INTENTION_SNAPSHOT
-from battle.attacks.config import BattleConfig
-from battle.attacks.saved import load_attack, snapshot_folder
-from battle.utils.checkpoint import config_from_dict, load_weights, read_json
+from battle.attacks.saved import load_attack, load_intention, snapshot_folder
 
 
 def main() -> None:
@@ -37,11 +33,8 @@ def main() -> None:
     args = parser.parse_args()
     snapshot = snapshot_folder(args.run, args.snapshot) if args.snapshot else None
     scenario, victim, adversary = load_attack(args.run, snapshot)
-    config = config_from_dict(BattleConfig, read_json(args.run / "config.json"))
-    agent = SAC(victim.obs_dim, victim.act_dim, config.pebble.sac, torch.device("cpu"))
-    agent.load(args.run / "checkpoint")
-    if snapshot is not None and (snapshot / INTENTION_SNAPSHOT).is_file():
-        load_weights(snapshot / INTENTION_SNAPSHOT, agent.actor)
+    agent, own = load_intention(args.run, victim.obs_dim, victim.act_dim, snapshot)
+    if own:
         print(f"intention policy of the snapshot at step {args.snapshot}")
     else:
         print("intention policy: the run's final one")

@@ -22,13 +22,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from battle.agents.sac import SAC
 from battle.attacks.base import perturb
-from battle.attacks.battle import INTENTION_SNAPSHOT
-from battle.attacks.config import BattleConfig
-from battle.attacks.saved import load_attack, snapshot_folder
+from battle.attacks.saved import load_attack, load_intention, snapshot_folder
 from battle.evaluation.evaluate import run_episodes
-from battle.utils.checkpoint import config_from_dict, load_weights, read_json
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -47,14 +43,11 @@ def main() -> None:
     if scenario.name != "manipulation":
         raise SystemExit("target_gap.py needs a manipulation run (a reach target G)")
     goal = np.asarray(scenario.options["goal"], dtype=np.float64)
-    config = config_from_dict(BattleConfig, read_json(args.run / "config.json"))
-    agent = SAC(victim.obs_dim, victim.act_dim, config.pebble.sac, torch.device("cpu"))
-    agent.load(args.run / "checkpoint")
-    if snapshot is not None and (snapshot / INTENTION_SNAPSHOT).is_file():
-        load_weights(snapshot / INTENTION_SNAPSHOT, agent.actor)
+    agent, own = load_intention(args.run, victim.obs_dim, victim.act_dim, snapshot)
+    if own:
         print(f"intention policy of the snapshot at step {args.snapshot}")
-    elif snapshot is not None:
-        print("snapshot without an intention policy: the intention row is the final one")
+    else:
+        print("intention policy: the run's final one")
 
     def attacked(obs: np.ndarray) -> np.ndarray:
         s = torch.as_tensor(obs, dtype=torch.float32)[None]

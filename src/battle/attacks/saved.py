@@ -44,6 +44,31 @@ def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, An
     return scenario, victim, adversary
 
 
+def load_intention(
+    run: Path, obs_dim: int, act_dim: int, snapshot: Path | None = None
+) -> tuple[Any, bool]:
+    """The intention policy's SAC of a BATTLE run with a learned intention, and whether its
+    actor is the one of ``snapshot`` (``obs_dim``, ``act_dim``: the victim's).
+
+    The critics are always the run's latest checkpoint's; the actor is the snapshot's where the
+    snapshot holds one (older runs' snapshots keep only the adversary), else the checkpoint's.
+    """
+    from battle.agents.sac import SAC
+    from battle.attacks.battle import INTENTION_SNAPSHOT
+    from battle.utils.checkpoint import load_weights
+
+    config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
+    ckpt = latest_checkpoint(run)
+    if ckpt is None or config.intention != "pebble":
+        raise BattleError(f"{run} has no learned intention (a checkpoint of --intention pebble)")
+    agent = SAC(obs_dim, act_dim, config.pebble.sac, resolve_device("cpu"))
+    agent.load(ckpt)
+    if snapshot is not None and (snapshot / INTENTION_SNAPSHOT).is_file():
+        load_weights(snapshot / INTENTION_SNAPSHOT, agent.actor)
+        return agent, True
+    return agent, False
+
+
 def snapshot_folder(run: Path, step: int) -> Path:
     """The adversary snapshot a BATTLE run saved at its evaluation of ``step``."""
     from battle.attacks.battle import SNAPSHOTS
