@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from safetensors.torch import load_file
 
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import RandomAttack, perturb
@@ -17,7 +16,7 @@ from battle.attacks.threat import ThreatModel
 from battle.cli.main import main
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
-from battle.utils.checkpoint import config_from_dict, config_to_dict
+from battle.utils.checkpoint import config_from_dict, config_to_dict, load_tensors
 
 SCENARIO = ("opposite", "door-unlock")  # the shipped door-lock victim
 
@@ -77,10 +76,8 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
     assert record["git_revision_start"] == meta["git_revision"]
     # the same seed gives the same adversary
     train_battle(scenario, config, tmp_path / "b")
-    from safetensors.torch import load_file
-
-    wa = load_file(str(tmp_path / "a" / "checkpoint" / "adversary.safetensors"))
-    wb = load_file(str(tmp_path / "b" / "checkpoint" / "adversary.safetensors"))
+    wa = load_tensors(tmp_path / "a" / "checkpoint" / "adversary.safetensors")
+    wb = load_tensors(tmp_path / "b" / "checkpoint" / "adversary.safetensors")
     for k in wa:
         torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=0)
     # the checkpoint keeps the replay buffer, so a resumed run starts with its data
@@ -147,7 +144,7 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert (first / "intention_actor.safetensors").is_file()
     _, victim, _ = load_attack(run)
     agent, own = load_intention(run, victim.obs_dim, victim.act_dim, first)
-    saved = load_file(str(first / "intention_actor.safetensors"))
+    saved = load_tensors(first / "intention_actor.safetensors")
     assert own and all(torch.equal(v, saved[k]) for k, v in agent.actor.state_dict().items())
     assert not load_intention(run, victim.obs_dim, victim.act_dim)[1]
     step = str(int(first.name.removeprefix("step")))
@@ -263,7 +260,6 @@ def test_without_intention_the_adversary_is_the_sac_actor(
 
 def test_pretrained_intention_is_loaded_kept_fixed_and_counted(tmp_path: Path) -> None:
     from battle.preferences.intention import train_intention
-    from battle.utils.checkpoint import load_tensors
 
     scenario, config = make_scenario(*SCENARIO), _tiny()
     pbrl = train_intention(scenario, config.pebble, tmp_path / "pbrl")
