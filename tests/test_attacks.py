@@ -94,7 +94,11 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
     reopened.learner.close()
     # resuming a finished run with a longer budget continues from its labels and step
     saved = json.loads((tmp_path / "a" / "checkpoint" / "state.json").read_text())["elapsed_s"]
+    with (tmp_path / "a" / "metrics.jsonl").open("a") as f:  # a line after the checkpoint
+        f.write(json.dumps({"step": config.pebble.total_steps + 1, "stale": 1.0}) + "\n")
     resumed = train_battle(scenario, longer, tmp_path / "a")
+    rows = [json.loads(x) for x in (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()]
+    assert not any("stale" in r for r in rows)  # the resumed log dropped it
     assert resumed["labels"] == 40
     assert resumed["wall_clock_s"] >= saved > 0  # counts the seconds saved with the checkpoint
     with pytest.raises(BattleError, match="cannot resume"):

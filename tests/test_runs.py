@@ -1,4 +1,4 @@
-"""Run folders: one process trains into a folder at a time."""
+"""Run folders: one process trains into a folder at a time; a resumed log drops stale lines."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from battle.envs import make_scenario
 from battle.errors import BattleError
 from battle.experiments.methods import run_one
 from battle.preferences import pebble_preset, train_intention
+from battle.utils.logging import MetricsLog, read_metrics, trim_after
 from battle.utils.runs import LOCK_FILE, run_lock
 
 HOLD = """
@@ -57,3 +58,22 @@ def test_training_refuses_a_folder_another_process_trains(tmp_path: Path) -> Non
         holder.wait()
     with run_lock(run):  # the lock died with its process
         pass
+
+
+def test_a_resumed_log_drops_the_lines_after_its_checkpoint(tmp_path: Path) -> None:
+    path = tmp_path / "metrics.jsonl"
+    with MetricsLog(path) as log:
+        for step in (0, 5, 10, 15):
+            log.write(step, loss=float(step))
+    with path.open("a") as f:
+        f.write('{"step": 20, "lo')  # the line a kill cut short
+    with MetricsLog(path, resume_from=10) as log:  # the checkpoint was at step 10
+        log.write(15, loss=-1.0)
+    assert [(r["step"], r["loss"]) for r in read_metrics(path)] == [
+        (0, 0.0),
+        (5, 5.0),
+        (10, 10.0),
+        (15, -1.0),
+    ]
+    assert trim_after(path, 15) == 0 and trim_after(path, 4) == 3
+    assert [r["step"] for r in read_metrics(path)] == [0]

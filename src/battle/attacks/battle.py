@@ -229,7 +229,7 @@ class BattleRun:
         obs, info = env.reset(seed=pc.seed + start)
         t, switch = 0, int(self.rng.integers(0, horizon + 1))
         bar = progress(pc.total_steps, "battle", enabled=show_progress, initial=start)
-        with MetricsLog(self.out_dir / "metrics.jsonl") as log:
+        with MetricsLog(self.out_dir / "metrics.jsonl", resume_from=start) as log:
             for step in range(start + 1, pc.total_steps + 1):
                 # 1. the combined policy acts; the clean state and the executed action are stored
                 action = self.act(obs, t, switch, step)

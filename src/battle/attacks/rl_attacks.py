@@ -151,7 +151,7 @@ class RLAttackRun:
         t = 0
         last_eval: tuple[int, dict[str, float]] | None = None
         bar = progress(pc.total_steps, self.attack.method, enabled=show_progress, initial=start)
-        with MetricsLog(self.out_dir / "metrics.jsonl") as log:
+        with MetricsLog(self.out_dir / "metrics.jsonl", resume_from=start) as log:
             for step in range(start + 1, pc.total_steps + 1):
                 executed, action, log_prob, value = self.act(obs)
                 next_obs, _, terminated, truncated, info = env.step(executed)

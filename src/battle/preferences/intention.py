@@ -239,7 +239,7 @@ class _IntentionRun:
         obs, _ = env.reset(seed=cfg.seed + self.start)
         ep_len, ep_return, ep_success = 0, 0.0, False
         bar = progress(cfg.total_steps, "pebble", enabled=show_progress, initial=self.start)
-        with MetricsLog(self.out_dir / "metrics.jsonl") as log:
+        with MetricsLog(self.out_dir / "metrics.jsonl", resume_from=self.start) as log:
             if resumed:
                 log.write(self.start, **{"resume/labels_reloaded": learner.labels_reloaded})
             for step in range(self.start + 1, cfg.total_steps + 1):

@@ -16,12 +16,16 @@ class MetricsLog:
     """Append-only JSONL log of namespaced metrics (``train/...``, ``eval/...``).
 
     Each call to :meth:`write` appends one line and flushes, so a killed run keeps every
-    line it wrote.
+    line it wrote. A run resumed from its checkpoint at step ``resume_from`` first drops the
+    lines written after that step: they belong to steps it is about to run again, and keeping
+    them would leave each of those steps twice in the log.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, resume_from: int | None = None) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
+        if resume_from is not None and path.exists():
+            trim_after(path, resume_from)
         self._file = path.open("a")
 
     def write(self, step: int, **metrics: float | int | str) -> None:
@@ -68,3 +72,23 @@ def progress(total: int, desc: str, enabled: bool = True, initial: int = 0) -> t
         dynamic_ncols=True,
         mininterval=1.0,
     )
+
+
+def trim_after(path: Path, step: int) -> int:
+    """Drop the lines of the JSONL log ``path`` written after ``step``; how many.
+
+    A line cut short by a kill (not valid JSON) is dropped as well.
+    """
+    lines = path.read_text().splitlines(keepends=True)
+    kept = [line for line in lines if (at := _step_of(line)) is not None and at <= step]
+    if len(kept) < len(lines):
+        path.write_text("".join(line if line.endswith("\n") else line + "\n" for line in kept))
+    return len(lines) - len(kept)
+
+
+def _step_of(line: str) -> int | None:
+    try:
+        row = json.loads(line)
+    except json.JSONDecodeError:
+        return None
+    return int(row.get("step", 0)) if isinstance(row, dict) else None
