@@ -16,19 +16,17 @@ import numpy as np
 import torch
 from safetensors.numpy import load_file
 
-from battle.agents.sac import SAC
 from battle.attacks.bilevel import intention_distribution
 from battle.attacks.config import BattleConfig
 from battle.attacks.kl import gaussian_kl
-from battle.attacks.saved import load_attack
+from battle.attacks.saved import load_attack, load_intention
 from battle.utils.checkpoint import config_from_dict, read_json
 
 
 def main(run: Path, states: int = 4096) -> None:
     _, victim, adversary = load_attack(run)
     config = config_from_dict(BattleConfig, read_json(run / "config.json"))
-    agent = SAC(victim.obs_dim, victim.act_dim, config.pebble.sac, torch.device("cpu"))
-    agent.load(run / "checkpoint")
+    agent, _ = load_intention(run, victim.obs_dim, victim.act_dim)
     pool = load_file(str(run / "checkpoint" / "episodes.safetensors"))["obs"]
     pool = pool.reshape(-1, victim.obs_dim)
     idx = np.random.default_rng(0).integers(0, len(pool), states)
