@@ -1,6 +1,7 @@
 """Does the attacked victim hold the target once it reaches it? For a saved BATTLE run.
 
     python benchmarks/battle/hold_diagnostic.py RUN [--episodes 10] [--seed 1000] [--snapshot STEP]
+        [--actor attacked|intention]
 
 Rolls out the attacked victim (deterministic adversary and victim) and prints, per episode,
 the first step at which the target succeeds, how many of the episode's steps are successful,
@@ -10,6 +11,8 @@ target held and in the 20 steps before it was undone, the mean actions of the in
 policy, of the attacked victim and of the clean victim, and their mean absolute gaps: whether
 the adversary stops imitating the intention there, or the intention itself leaves. The
 intention is the snapshot's where the snapshot holds it, else the run's final one (said so).
+``--actor intention`` rolls out the intention policy alone (deterministic) instead of the
+attacked victim: whether the learned intention itself undoes the target.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--snapshot", type=int, default=0)
+    parser.add_argument("--actor", choices=("attacked", "intention"), default="attacked")
     args = parser.parse_args()
     snapshot = snapshot_folder(args.run, args.snapshot) if args.snapshot else None
     scenario, victim, adversary = load_attack(args.run, snapshot)
@@ -42,6 +46,7 @@ def main() -> None:
     env = scenario.make_env(args.seed)
     held: list[np.ndarray] = []
     before_revert: list[np.ndarray] = []
+    print(f"rolling out: {args.actor}")
     print("episode  first  successful-steps  last-revert  last-step")
     for ep in range(args.episodes):
         obs, _ = env.reset(seed=args.seed if ep == 0 else None)
@@ -49,7 +54,10 @@ def main() -> None:
         while True:
             s = torch.as_tensor(obs, dtype=torch.float32)[None]
             with torch.no_grad():
-                action = victim(perturb(adversary, s))[0].numpy().astype(float)
+                if args.actor == "intention":
+                    action = agent.act(obs, deterministic=True).astype(float)
+                else:
+                    action = victim(perturb(adversary, s))[0].numpy().astype(float)
             states.append(np.asarray(obs, dtype=np.float32))
             obs, _, terminated, truncated, info = env.step(action)
             ok.append(bool(info.get("target_success", info.get("success", False))))
