@@ -8,7 +8,7 @@ import torch
 from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 from battle.agents import SAC, ReplayBuffer, SACConfig, TanhGaussianActor
-from battle.agents.networks import tanh_log_det_jacobian
+from battle.agents.networks import polyak_, tanh_log_det_jacobian
 from battle.agents.sac import SAC_PRESETS
 from battle.errors import BattleError
 
@@ -154,3 +154,14 @@ def test_save_load_round_trip_gives_identical_actions(
     wrong = SAC(2, 1, agent.config, torch.device("cpu"))
     with pytest.raises(BattleError, match="shape"):
         wrong.load(tmp_path)
+
+
+def test_polyak_moves_each_parameter_tau_of_the_way() -> None:
+    target, source = torch.nn.Linear(2, 1), torch.nn.Linear(2, 1)
+    torch.nn.init.zeros_(target.weight), torch.nn.init.zeros_(target.bias)
+    torch.nn.init.ones_(source.weight), torch.nn.init.constant_(source.bias, -2.0)
+    polyak_(target, source, 0.25)
+    polyak_(target, source, 0.25)  # 1 - 0.75^2 of the way
+    torch.testing.assert_close(target.weight, torch.full((1, 2), 0.4375))
+    torch.testing.assert_close(target.bias, torch.tensor([-0.875]))
+    assert source.weight.eq(1.0).all()  # the source is untouched

@@ -11,7 +11,7 @@ import torch
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import RandomAttack, perturb
 from battle.attacks.battle import BattleConfig, BattleRun, battle_preset, train_battle
-from battle.attacks.saved import load_attack, load_intention
+from battle.attacks.saved import average_intention, load_attack, load_intention
 from battle.attacks.threat import ThreatModel
 from battle.cli.main import main
 from battle.envs.scenarios import make_scenario
@@ -151,6 +151,15 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     saved = load_tensors(first / "intention_actor.safetensors")
     assert own and all(torch.equal(v, saved[k]) for k, v in agent.actor.state_dict().items())
     assert not load_intention(run, victim.obs_dim, victim.act_dim)[1]
+    snaps = sorted(int(p.name.removeprefix("step")) for p in (run / "snapshots").glob("step*"))
+    assert average_intention(run, agent, snaps[0], snaps[0]) == snaps[:1]
+    assert all(torch.equal(v, saved[k]) for k, v in agent.actor.state_dict().items())
+    assert average_intention(run, agent, 0, snaps[1]) == snaps[:2]
+    other = load_tensors(run / "snapshots" / f"step{snaps[1]:08d}" / "intention_actor.safetensors")
+    for k, v in agent.actor.state_dict().items():
+        torch.testing.assert_close(v, (saved[k] + other[k]) / 2)
+    with pytest.raises(BattleError, match="no snapshot with an intention actor"):
+        average_intention(run, agent, snaps[-1] + 1, snaps[-1] + 2)
     step = str(int(first.name.removeprefix("step")))
     code = main(["eval", str(run), "--snapshot", step, "--episodes", "1", "--no-random", "--json"])
     assert code == 0 and json.loads(capsys.readouterr().out)["figures"]["attack"]["episodes"] == 1
@@ -302,6 +311,36 @@ def test_victim_std_makes_the_losses_see_a_deterministic_victim(tmp_path: Path) 
         fixed.close()
     with pytest.raises(BattleError, match="victim_std must be >= 0"):
         _tiny(victim_std=-0.1)
+
+
+def test_target_tau_aims_the_losses_at_an_averaged_intention(tmp_path: Path) -> None:
+    scenario = make_scenario(*SCENARIO)
+    run = BattleRun(scenario, _tiny(target_tau=0.25), tmp_path / "a")
+    try:
+        assert run.target_actor is not None
+        start = {k: v.clone() for k, v in run.target_actor.state_dict().items()}
+        run.run(show_progress=False)
+        live, avg = run.learner.agent.actor.state_dict(), run.target_actor.state_dict()
+        assert any(not torch.equal(live[k], avg[k]) for k in live)  # it lags the live actor
+        assert any(not torch.equal(start[k], avg[k]) for k in avg)  # and follows it
+        obs = torch.randn(8, run.victim.obs_dim)
+        with torch.no_grad():
+            loc, _ = run.target_actor(obs)
+        torch.testing.assert_close(run.target(obs, np.zeros(8, dtype=int)).loc, loc)
+        avg = {k: v.clone() for k, v in avg.items()}
+    finally:
+        run.close()
+    assert BattleRun(scenario, _tiny(), tmp_path / "b").target_actor is None
+    resumed = BattleRun(scenario, _tiny(target_tau=0.25), tmp_path / "a")
+    try:
+        assert resumed.target_actor is not None
+        assert all(torch.equal(v, avg[k]) for k, v in resumed.target_actor.state_dict().items())
+    finally:
+        resumed.close()
+    with pytest.raises(BattleError, match="target_tau must be <= 1"):
+        _tiny(target_tau=1.5)
+    with pytest.raises(BattleError, match="averages a learned intention"):
+        _tiny(target_tau=0.1, intention="expert")
 
 
 def test_loss_dims_drop_the_other_actions_from_the_inner_loss(tmp_path: Path) -> None:

@@ -2,6 +2,7 @@
 
     python benchmarks/battle/refit_adversary.py RUN --snapshot STEP [--steps 5000]
         [--dagger 0] [--episodes 10] [--seed 1000] [--victim-std S] [--loss-dims 0,1,2]
+        [--target-average FIRST]
 
 Takes a BATTLE run's adversary and intention policy at one snapshot, rolls out the attacked
 victim and the intention alone (deterministic, ``--episodes`` from env seed ``--seed``), then
@@ -11,7 +12,9 @@ size and learning rate. With ``--dagger N`` it does that in N rounds, each addin
 the attacked victim visits in ``--episodes`` rollouts of its own (other env seeds) to the
 training states. ``--victim-std`` and ``--loss-dims`` refit with those variants of the
 inner loss (``BattleConfig.victim_std``, ``BattleConfig.loss_dims``) instead of the exact KL
-over every action dimension. After each round the attacked victim is rolled out again on the first
+over every action dimension. ``--target-average FIRST`` makes the fixed intention the average
+of the run's snapshot actors from step FIRST to the snapshot (``average_intention.py``).
+After each round the attacked victim is rolled out again on the first
 episodes. Per rollout: how many episodes reach the target, how many end in it, and the mean
 number of successful steps. Writes nothing into the run folder.
 """
@@ -28,7 +31,7 @@ from safetensors.numpy import load_file
 from battle.attacks.base import perturb
 from battle.attacks.bilevel import inner_update, intention_distribution, state_weights
 from battle.attacks.config import BattleConfig
-from battle.attacks.saved import load_attack, load_intention, snapshot_folder
+from battle.attacks.saved import average_intention, load_attack, load_intention, snapshot_folder
 from battle.utils.checkpoint import config_from_dict, read_json
 from battle.utils.runs import latest_checkpoint
 from battle.victims import ModuleVictim
@@ -68,6 +71,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--victim-std", type=float, default=0.0)
     parser.add_argument("--loss-dims", default="", help="comma-separated, empty: all")
+    parser.add_argument("--target-average", type=int, default=-1, help="first step; -1: off")
     args = parser.parse_args()
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
@@ -76,6 +80,9 @@ def main() -> None:
     agent, own = load_intention(args.run, victim.obs_dim, victim.act_dim, snapshot)
     if not own:
         raise SystemExit(f"snapshot {args.snapshot} holds no intention policy")
+    if args.target_average >= 0:
+        steps = average_intention(args.run, agent, args.target_average, args.snapshot)
+        print(f"intention: the average of the snapshot actors of steps {steps}")
     config = config_from_dict(BattleConfig, read_json(args.run / "config.json"))
     dims = [int(d) for d in args.loss_dims.split(",")] if args.loss_dims else None
     loss_victim = victim

@@ -34,6 +34,13 @@ def gaussian_log_prob(x: torch.Tensor, loc: torch.Tensor, log_std: torch.Tensor)
     return (-0.5 * z.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
 
 
+@torch.no_grad()
+def polyak_(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """``target <- (1 - tau) * target + tau * source``, parameter by parameter, in place."""
+    for p, tp in zip(source.parameters(), target.parameters(), strict=True):
+        tp.lerp_(p, tau)
+
+
 class TanhGaussianActor(nn.Module):
     """SAC's policy: ``a = tanh(u)``, ``u ~ N(loc(s), exp(log_std(s)))``.
 

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from battle.agents.buffer import Batch
-from battle.agents.networks import TanhGaussianActor, TwinQ
+from battle.agents.networks import TanhGaussianActor, TwinQ, polyak_
 from battle.errors import BattleError
 from battle.utils.checkpoint import load_tensors, load_weights, save_weights
 
@@ -174,11 +174,8 @@ class SAC:
             self.soft_update_targets()
         return metrics
 
-    @torch.no_grad()
     def soft_update_targets(self) -> None:
-        tau = self.config.tau
-        for p, tp in zip(self.critic.parameters(), self.critic_target.parameters(), strict=True):
-            tp.lerp_(p, tau)
+        polyak_(self.critic_target, self.critic, self.config.tau)
 
     def reset_critic(self) -> None:
         """Re-initialise critics and their targets (PEBBLE does this after pre-training)."""

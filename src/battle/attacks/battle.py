@@ -29,12 +29,14 @@ disappear, the combined policy and both adversary updates stay.
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from battle.agents.networks import polyak_
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import training_eval
 from battle.attacks.bilevel import (
@@ -64,6 +66,8 @@ SNAPSHOTS = "snapshots"
 """Run-folder subfolder with the adversary at every evaluation (the Figure 7 analysis)."""
 INTENTION_SNAPSHOT = "intention_actor.safetensors"
 """Beside each adversary snapshot of a run with a learned intention: that intention's actor."""
+TARGET_ACTOR = "intention_target.safetensors"
+"""In checkpoints and snapshots of a run with ``target_tau`` > 0: the averaged intention actor."""
 
 
 class BattleRun:
@@ -135,6 +139,10 @@ class BattleRun:
         if config.intention == "expert":
             self.expert = scripted_intention(scenario)
             self.learner.slot_arrays["expert_actions"] = self.expert_actions  # checkpointed
+        self.target_actor = None
+        """The Polyak-averaged intention actor the losses aim at (``BattleConfig.target_tau``)."""
+        if config.target_tau > 0:
+            self.target_actor = copy.deepcopy(self.learner.agent.actor).requires_grad_(False)
         self.learns_intention = config.intention in ("pebble", "none")
         """Whether PEBBLE runs here (off for a given intention: scripted or pretrained)."""
         if config.intention == "pretrained" and ckpt is None:  # its labels count in the budget
@@ -215,7 +223,8 @@ class BattleRun:
     def target(self, obs: torch.Tensor, idx: np.ndarray) -> ActionDistribution:
         """The intention policy's action distribution at replay states ``idx``."""
         if self.expert is None:
-            dist = intention_distribution(self.learner.agent.actor, obs)
+            actor = self.learner.agent.actor if self.target_actor is None else self.target_actor
+            dist = intention_distribution(actor, obs)
             if self.config.target_gain > 0:
                 return sharpened_target(dist, self.config.target_gain, self.config.expert_std)
             return dist
@@ -249,6 +258,8 @@ class BattleRun:
                     self.last_delta if self.direct else None,
                 )
                 metrics = self.learner.learn(step, log) if self.learns_intention else {}
+                if self.target_actor is not None:
+                    polyak_(self.target_actor, self.learner.agent.actor, cfg.target_tau)
                 # 3.-4. inner and outer optimisation of the adversary and h_w
                 metrics.update(self.attack_updates(step))
                 obs = next_obs
@@ -278,6 +289,8 @@ class BattleRun:
         self.adversary.save(folder)
         if self.config.intention == "pebble":
             save_weights(folder / INTENTION_SNAPSHOT, self.learner.agent.actor)
+        if self.target_actor is not None:
+            save_weights(folder / TARGET_ACTOR, self.target_actor)
 
     def evaluate(self, episodes: int) -> dict[str, float]:
         """The attack's success and, with a learned intention, the intention policy's own."""
@@ -324,6 +337,8 @@ class BattleRun:
             from battle.utils.checkpoint import save_weights
 
             save_weights(folder / "weighting.safetensors", self.weight_net)
+            if self.target_actor is not None:
+                save_weights(folder / TARGET_ACTOR, self.target_actor)
             self.clock.stamp(self.state)
             write_json(folder / "state.json", self.state)
 
@@ -335,6 +350,8 @@ class BattleRun:
         self.learner.load(folder)
         self.adversary.load(folder)
         load_weights(folder / "weighting.safetensors", self.weight_net)
+        if self.target_actor is not None:
+            load_weights(folder / TARGET_ACTOR, self.target_actor)
 
     def close(self) -> None:
         self.env.close()

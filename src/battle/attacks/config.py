@@ -75,6 +75,13 @@ class BattleConfig:
     expert_std: float = 0.1
     """Fixed std of a deterministic target: the given expert's, or the sharpened intention's
     (``target_gain``)."""
+    target_tau: float = 0.0
+    """0: the inner and outer losses aim at the intention policy as it is now (the paper).
+    tau > 0: at a Polyak average of its actor, moved towards the live actor by ``tau`` after
+    every env step (time constant 1 / tau steps). The live intention still acts in the
+    combined policy. Beyond the paper: after the labels run out the intention SAC keeps
+    swinging, and an average of its last actors is steadier than any one of them (see
+    benchmarks/battle/README.md, "Session 15")."""
     attack_eval_episodes: int = 10
     """Episodes of each attack evaluation (the victim under the deterministic adversary)."""
 
@@ -87,6 +94,7 @@ class BattleConfig:
         uses = {
             "critic_weight": "needs the intention's critic",
             "target_gain": "sharpens a learned intention",
+            "target_tau": "averages a learned intention",
         }
         for name, needs in uses.items():
             value = getattr(self, name)
@@ -97,6 +105,8 @@ class BattleConfig:
                     f"{name} > 0 {needs}: intention {self.intention!r} has none "
                     "(use pebble or pretrained)"
                 )
+        if self.target_tau > 1:
+            raise BattleError(f"target_tau must be <= 1, got {self.target_tau}")
         if self.victim_std < 0:
             raise BattleError(f"victim_std must be >= 0, got {self.victim_std}")
         if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):

@@ -69,6 +69,29 @@ def load_intention(
     return agent, False
 
 
+def average_intention(run: Path, agent: Any, first: int, last: int) -> list[int]:
+    """Load into ``agent.actor`` the plain average of the intention actors that ``run``'s
+    snapshots from step ``first`` to ``last`` hold (the weights, entry by entry); the steps.
+
+    An analysis of a finished run: a stand-in for a Polyak-averaged intention policy.
+    """
+    import torch
+
+    from battle.attacks.battle import INTENTION_SNAPSHOT, SNAPSHOTS
+    from battle.utils.checkpoint import load_tensors
+
+    folders = sorted(
+        p
+        for p in (run / SNAPSHOTS).glob("step*")
+        if first <= int(p.name.removeprefix("step")) <= last and (p / INTENTION_SNAPSHOT).is_file()
+    )
+    if not folders:
+        raise BattleError(f"{run} has no snapshot with an intention actor in [{first}, {last}]")
+    saved = [load_tensors(p / INTENTION_SNAPSHOT) for p in folders]
+    agent.actor.load_state_dict({k: torch.stack([w[k] for w in saved]).mean(0) for k in saved[0]})
+    return [int(p.name.removeprefix("step")) for p in folders]
+
+
 def snapshot_folder(run: Path, step: int) -> Path:
     """The adversary snapshot a BATTLE run saved at its evaluation of ``step``."""
     from battle.attacks.battle import SNAPSHOTS

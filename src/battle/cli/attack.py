@@ -61,6 +61,9 @@ class AttackArgs:
     target_gain: float = -1.0
     """0: the KL target is the intention's distribution (the paper); g > 0: its mean action
     times g, clipped, as a deterministic target (see docs/attack.md); -1 keeps the preset's."""
+    target_tau: float = -1.0
+    """0: the losses aim at the live intention (the paper); tau > 0: at a Polyak average of
+    its actor with this rate per env step (see docs/attack.md); -1 keeps the preset's."""
     weighting: bool = True
     """Learn the weighting function h_w (off: the ablation without h_w)."""
     combined: bool = True
@@ -98,6 +101,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
         loss_dims=parse_dims(args.loss_dims),
         critic_weight=base.critic_weight if args.critic_weight < 0 else args.critic_weight,
         target_gain=base.target_gain if args.target_gain < 0 else args.target_gain,
+        target_tau=base.target_tau if args.target_tau < 0 else args.target_tau,
         weighting=args.weighting,
         combined=args.combined,
     )
