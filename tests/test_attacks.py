@@ -337,10 +337,11 @@ def test_target_tau_aims_the_losses_at_an_averaged_intention(tmp_path: Path) -> 
         assert all(torch.equal(v, avg[k]) for k, v in resumed.target_actor.state_dict().items())
     finally:
         resumed.close()
-    with pytest.raises(BattleError, match="target_tau must be <= 1"):
+    with pytest.raises(BattleError, match=r"target_tau must be in \[0, 1\]"):
         _tiny(target_tau=1.5)
-    with pytest.raises(BattleError, match="averages a learned intention"):
-        _tiny(target_tau=0.1, intention="expert")
+    for intention in ("expert", "none"):
+        with pytest.raises(BattleError, match="averages the intention policy learned"):
+            _tiny(target_tau=0.1, intention=intention)
 
 
 def test_loss_dims_drop_the_other_actions_from_the_inner_loss(tmp_path: Path) -> None:

@@ -94,7 +94,6 @@ class BattleConfig:
         uses = {
             "critic_weight": "needs the intention's critic",
             "target_gain": "sharpens a learned intention",
-            "target_tau": "averages a learned intention",
         }
         for name, needs in uses.items():
             value = getattr(self, name)
@@ -105,8 +104,13 @@ class BattleConfig:
                     f"{name} > 0 {needs}: intention {self.intention!r} has none "
                     "(use pebble or pretrained)"
                 )
-        if self.target_tau > 1:
-            raise BattleError(f"target_tau must be <= 1, got {self.target_tau}")
+        if not 0 <= self.target_tau <= 1:
+            raise BattleError(f"target_tau must be in [0, 1], got {self.target_tau}")
+        if self.target_tau > 0 and self.intention != "pebble":
+            raise BattleError(
+                f"target_tau > 0 averages the intention policy learned in the run: intention "
+                f"{self.intention!r} is not learned here (use pebble)"
+            )
         if self.victim_std < 0:
             raise BattleError(f"victim_std must be >= 0, got {self.victim_std}")
         if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):
