@@ -31,8 +31,9 @@ from battle.utils.runs import latest_checkpoint
 
 
 def rollouts(run: Path, step: int, episodes: int, seed: int) -> dict[str, np.ndarray]:
-    """States, actions, true target rewards and success flags of a snapshot's intention."""
-    cache = Path(f"/tmp/rollouts-{run.name}-{step}-{episodes}-{seed}.npz")
+    """States, actions, true target rewards, success flags and episode numbers of every step
+    of a snapshot's intention policy, deterministic (cached in /tmp)."""
+    cache = Path(f"/tmp/rollouts-{run.name}-{step}-{episodes}-{seed}-v2.npz")
     if cache.is_file():
         return dict(np.load(cache))
     scenario, victim, _ = load_attack(run)
@@ -40,7 +41,7 @@ def rollouts(run: Path, step: int, episodes: int, seed: int) -> dict[str, np.nda
     if not own:
         raise SystemExit(f"snapshot {step} holds no intention actor")
     env = scenario.make_env(seed)
-    obs_l, act_l, rew_l, ok_l = [], [], [], []
+    obs_l, act_l, rew_l, ok_l, ep_l = [], [], [], [], []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed if ep == 0 else None)
         while True:
@@ -50,6 +51,7 @@ def rollouts(run: Path, step: int, episodes: int, seed: int) -> dict[str, np.nda
             obs, reward, terminated, truncated, info = env.step(action.astype(float))
             rew_l.append(float(info.get("target_reward", reward)))
             ok_l.append(bool(info.get("target_success", info.get("success", False))))
+            ep_l.append(ep)
             if terminated or truncated:
                 break
     env.close()
@@ -58,6 +60,7 @@ def rollouts(run: Path, step: int, episodes: int, seed: int) -> dict[str, np.nda
         "act": np.stack(act_l),
         "rew": np.asarray(rew_l),
         "ok": np.asarray(ok_l),
+        "episode": np.asarray(ep_l),
     }
     np.savez(cache, **data)
     return data
