@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -21,6 +21,21 @@ def mlp(
         last = width
     layers.append(nn.Linear(last, out_dim))
     return nn.Sequential(*layers)
+
+
+def adam(
+    params: Iterable[torch.Tensor] | Iterable[nn.Parameter],
+    lr: float,
+    betas: tuple[float, float] = (0.9, 0.999),
+) -> torch.optim.Adam:
+    """Adam with PyTorch's fused kernel: every parameter tensor in one pass.
+
+    The same update as the default Adam to float rounding (and deterministic), but it
+    dispatches one operation per step instead of a dozen per tensor, which is most of the
+    cost for the small networks of this package on a CPU (one demo-preset SAC update, 128x2
+    networks, batch 256: about 20% faster, measured in session 17).
+    """
+    return torch.optim.Adam(params, lr=lr, betas=betas, fused=True)
 
 
 def tanh_log_det_jacobian(pre_tanh: torch.Tensor) -> torch.Tensor:

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from battle.agents.networks import gaussian_log_prob, mlp
+from battle.agents.networks import adam, gaussian_log_prob, mlp
 from battle.errors import BattleError
 
 
@@ -129,7 +129,7 @@ class PPO:
         self.policy = GaussianPolicy(obs_dim, act_dim, config.hidden, config.init_log_std).to(
             device
         )
-        self.opt = torch.optim.Adam(self.policy.parameters(), lr=config.lr)
+        self.opt = adam(self.policy.parameters(), lr=config.lr)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, float, float]:

@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from battle.agents.buffer import Batch
-from battle.agents.networks import TanhGaussianActor, TwinQ, polyak_
+from battle.agents.networks import TanhGaussianActor, TwinQ, adam, polyak_
 from battle.errors import BattleError
 from battle.utils.checkpoint import load_tensors, load_weights, save_weights
 
@@ -104,11 +104,9 @@ class SAC:
             -act_dim if config.target_entropy is None else config.target_entropy
         )
         betas = config.betas
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, betas=betas)
-        self.critic_opt = torch.optim.Adam(
-            self.critic.parameters(), lr=config.critic_lr, betas=betas
-        )
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.alpha_lr, betas=betas)
+        self.actor_opt = adam(self.actor.parameters(), lr=config.actor_lr, betas=betas)
+        self.critic_opt = adam(self.critic.parameters(), lr=config.critic_lr, betas=betas)
+        self.alpha_opt = adam([self.log_alpha], lr=config.alpha_lr, betas=betas)
         self.updates = 0
 
     @property
@@ -144,7 +142,13 @@ class SAC:
     ) -> dict[str, float]:
         """One step of the actor (plus ``aux_loss``) and of the temperature."""
         action, logp = self.actor.sample(batch.obs, self.generator)
-        q1, q2 = self.critic(batch.obs, action)
+        # The critic's weights get no gradient here (the backward still passes through it to
+        # the action): skipping their weight gradients saves about a tenth of an update.
+        self.critic.requires_grad_(False)
+        try:
+            q1, q2 = self.critic(batch.obs, action)
+        finally:
+            self.critic.requires_grad_(True)
         loss = (self.alpha * logp - torch.min(q1, q2)).mean()
         metrics = {"actor_loss": loss.item(), "entropy": -logp.mean().item()}
         if aux_loss is not None:
@@ -181,7 +185,7 @@ class SAC:
         """Re-initialise critics and their targets (PEBBLE does this after pre-training)."""
         self.critic = TwinQ(self.obs_dim, self.act_dim, self.config.hidden).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.critic_opt = torch.optim.Adam(
+        self.critic_opt = adam(
             self.critic.parameters(), lr=self.config.critic_lr, betas=self.config.betas
         )
 

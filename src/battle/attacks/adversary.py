@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from battle.agents.networks import TanhGaussianActor
+from battle.agents.networks import TanhGaussianActor, adam
 from battle.attacks.threat import ThreatModel
 from battle.utils.checkpoint import load_weights, save_weights
 
@@ -36,7 +36,7 @@ class Adversary:
         if net is None:
             net = TanhGaussianActor(obs_dim, obs_dim, hidden, log_std_bounds).to(device)
         self.net = net
-        self.opt = torch.optim.Adam(self.net.parameters(), lr=lr)
+        self.opt = adam(self.net.parameters(), lr=lr)
 
     def delta(self, obs: torch.Tensor, deterministic: bool = True) -> torch.Tensor:
         """A perturbation direction: the mean, or a sample when not ``deterministic``."""

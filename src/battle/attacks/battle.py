@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from battle.agents.networks import polyak_
+from battle.agents.networks import adam, polyak_
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import training_eval
 from battle.attacks.bilevel import (
@@ -131,7 +131,7 @@ class BattleRun:
         self.direct = direct
         self.last_delta = np.zeros(obs_dim, dtype=np.float32)
         self.weight_net = WeightNet(obs_dim, config.weight_hidden).to(self.device)
-        self.weight_opt = torch.optim.Adam(self.weight_net.parameters(), lr=config.weight_lr)
+        self.weight_opt = adam(self.weight_net.parameters(), lr=config.weight_lr)
         self.critic = min_critic(self.learner.agent)
         """The intention's min(Q1, Q2), for ``BattleConfig.critic_weight``."""
         self.expert = None

@@ -24,6 +24,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from battle.agents.buffer import ReplayBuffer
+from battle.agents.networks import adam
 from battle.errors import BattleError
 from battle.preferences.labels import LabelledPairs
 from battle.preferences.losses import bradley_terry_loss, preference_correct
@@ -109,7 +110,7 @@ class RewardEnsemble:
         self.net = EnsembleMLP(
             config.ensemble_size, obs_dim + act_dim, 1, config.hidden, generator
         ).to(device)
-        self.opt = torch.optim.Adam(self.net.parameters(), lr=config.lr)
+        self.opt = adam(self.net.parameters(), lr=config.lr)
         self.members = config.ensemble_size
 
     # --- forward ----------------------------------------------------------------------------

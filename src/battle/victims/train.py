@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from battle.agents.buffer import ReplayBuffer
+from battle.agents.networks import adam
 from battle.agents.sac import SAC, SAC_PRESETS, SACConfig
 from battle.envs.metaworld import ACT_DIM, OBS_DIM, check_task, make_metaworld_env, scripted_expert
 from battle.errors import BattleError
@@ -156,7 +157,7 @@ def behaviour_clone(
     rng: np.random.Generator,
 ) -> float:
     """Regress the actor's mean action onto the demonstrations; returns the last loss."""
-    opt = torch.optim.Adam(agent.actor.parameters(), lr=config.bc_lr)
+    opt = adam(agent.actor.parameters(), lr=config.bc_lr)
     x = torch.as_tensor(obs, device=agent.device)
     y = torch.as_tensor(act, device=agent.device)
     loss = torch.zeros(())
