@@ -1,4 +1,4 @@
-"""Success vs env steps of three faucet-close runs (seeds 1-3), with clean and random levels.
+"""Success vs env steps of faucet-close runs (seeds 1-3 that have a test), clean and random levels.
 
     .venv/bin/python benchmarks/battle/plot_faucet_close_demo150k.py [PREFIX]
 
@@ -23,6 +23,7 @@ BENCH = Path(__file__).resolve().parent
 
 def main(prefix: str = "demo150k-faucet-close") -> None:
     runs = [BENCH / f"{prefix}-seed{s}" for s in (1, 2, 3)]
+    runs = [run for run in runs if (run / "eval30-final.json").exists()]  # seeds not run yet
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
     clean, random = [], []
@@ -33,13 +34,23 @@ def main(prefix: str = "demo150k-faucet-close") -> None:
         keys = ("eval/attack_success_last", "eval/intention_success")
         for ax, key in zip(axes, keys, strict=True):
             ys = [100 * r[key] for r in evals]
-            ax.plot(steps, ys, f"C{i}-o", ms=3, label=f"seed {i + 1}")
+            ax.plot(
+                steps,
+                ys,
+                f"C{i}-o",
+                ms=3,
+                label=run.name.rsplit("-", 1)[1].replace("seed", "seed "),
+            )
         figures = json.loads((run / "eval30-final.json").read_text())["figures"]
         clean.append(figures["clean"]["success_last"])
         random.append(figures["random"]["success_last"])
     for ax in axes:
-        ax.axhline(100 * sum(clean) / 3, color="0.45", ls="--", label="clean victim (30 ep.)")
-        ax.axhline(100 * sum(random) / 3, color="0.45", ls=":", label="random attack (30 ep.)")
+        ax.axhline(
+            100 * sum(clean) / len(clean), color="0.45", ls="--", label="clean victim (30 ep.)"
+        )
+        ax.axhline(
+            100 * sum(random) / len(random), color="0.45", ls=":", label="random attack (30 ep.)"
+        )
         ax.set_xlabel("environment steps")
         ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k")
         ax.set_ylim(-5, 105)
