@@ -22,25 +22,19 @@ BENCH = Path(__file__).resolve().parent
 
 
 def main(prefix: str = "demo150k-faucet-close") -> None:
-    runs = [BENCH / f"{prefix}-seed{s}" for s in (1, 2, 3)]
-    runs = [run for run in runs if (run / "eval30-final.json").exists()]  # seeds not run yet
+    runs = {s: BENCH / f"{prefix}-seed{s}" for s in (1, 2, 3)}
+    runs = {s: run for s, run in runs.items() if (run / "eval30-final.json").exists()}
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
     clean, random = [], []
-    for i, run in enumerate(runs):
+    for i, (seed, run) in enumerate(runs.items()):
         rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
         evals = [r for r in rows if "eval/attack_success_last" in r]
         steps = [r["step"] for r in evals]
         keys = ("eval/attack_success_last", "eval/intention_success")
         for ax, key in zip(axes, keys, strict=True):
             ys = [100 * r[key] for r in evals]
-            ax.plot(
-                steps,
-                ys,
-                f"C{i}-o",
-                ms=3,
-                label=run.name.rsplit("-", 1)[1].replace("seed", "seed "),
-            )
+            ax.plot(steps, ys, f"C{i}-o", ms=3, label=f"seed {seed}")
         figures = json.loads((run / "eval30-final.json").read_text())["figures"]
         clean.append(figures["clean"]["success_last"])
         random.append(figures["random"]["success_last"])

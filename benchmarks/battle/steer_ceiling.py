@@ -26,6 +26,7 @@ from battle.attacks.base import attacked_policy
 from battle.attacks.threat import ThreatModel
 from battle.envs.scenarios import make_scenario
 from battle.evaluation.evaluate import run_episodes
+from battle.victims import Victim
 from battle.victims.store import load_victim
 
 
@@ -33,7 +34,7 @@ from battle.victims.store import load_victim
 class SteerAttack:
     """Per-step PGD on Delta so the victim's arm action points at G (the Attack protocol)."""
 
-    victim: object
+    victim: Victim
     goal: torch.Tensor
     threat: ThreatModel
     steps: int
@@ -46,7 +47,7 @@ class SteerAttack:
         with torch.enable_grad():
             for _ in range(self.steps):
                 delta.requires_grad_(True)
-                action = self.victim(self.threat.apply(obs, delta))  # type: ignore[operator]
+                action = self.victim(self.threat.apply(obs, delta))
                 score = (action[..., :3] * direction).sum()
                 (grad,) = torch.autograd.grad(score, delta)
                 delta = (delta.detach() + self.step_size * grad.sign()).clamp(-1.0, 1.0)
