@@ -2,6 +2,7 @@
 
 import json
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -118,3 +119,32 @@ def test_sb3_import_never_unpickles_code(tmp_path: Path) -> None:
         zf.writestr("policy.pth", buf.getvalue())
     with pytest.raises(BattleError, match="plain weights"):
         read_sb3_policy(tmp_path / "evil.zip")
+
+
+def test_victim_training_resumes_from_its_checkpoint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import battle.victims.store as store
+    from battle.victims.train import preset, train_victim
+
+    config = preset("tiny", task="drawer-close", sac_steps=100, checkpoint_every=60, device="cpu")
+    out = tmp_path / "v"
+
+    def killed(*_: object, **__: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(store, "save_victim_actor", killed)
+    with pytest.raises(KeyboardInterrupt):
+        train_victim(config, out, show_progress=False, log_every=10)
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    assert state["step"] == 60 and state["updates"] > 0
+    assert (out / "checkpoint" / "demos.safetensors").is_file()
+    with pytest.raises(BattleError, match="different victim training"):
+        train_victim(replace(config, seed=1), out, show_progress=False)
+    monkeypatch.undo()
+    train_victim(config, out, show_progress=False, log_every=10)
+    assert (out / "actor.safetensors").is_file() and not (out / "checkpoint").exists()
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows if "resume/step" in r] == [60]
+    sac_steps = [r["step"] for r in rows if "sac/q" in r]
+    assert sac_steps == list(range(10, 101, 10))

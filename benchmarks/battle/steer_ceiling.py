@@ -1,7 +1,7 @@
 """What a white-box, myopic attacker within the budget makes a manipulation victim do.
 
     python benchmarks/battle/steer_ceiling.py [--tasks drawer-open window-close] [--episodes 10]
-        [--pgd-steps 20] [--seed 4000] [--eps 0.1]
+        [--pgd-steps 20] [--seed 4000] [--eps 0.1] [--victim FOLDER]
 
 No learning: at every step, projected sign-gradient ascent (``--pgd-steps`` steps of size 0.1
 in Delta units, from Delta = 0) on the victim's arm action towards the target point G,
@@ -10,7 +10,8 @@ in Delta units, from Delta = 0) on the victim's arm action towards the target po
 position, which the learned attacks do not, so it is a reference for how far the victim can be
 pushed within eps, not an attack of the paper. Prints, per task, the attacked victim's success
 (any step, the manipulation metric), its closest approach to G per episode, and the clean
-victim's, on the same episodes (env seed ``--seed``).
+victim's, on the same episodes (env seed ``--seed``). ``--victim`` attacks a victim folder (one
+task) instead of the scenario's zoo victim.
 """
 
 from __future__ import annotations
@@ -65,10 +66,13 @@ def main() -> None:
     parser.add_argument("--pgd-steps", type=int, default=20)
     parser.add_argument("--seed", type=int, default=4000)
     parser.add_argument("--eps", type=float, default=0.1)
+    parser.add_argument("--victim", default="", help="victim folder (default: the zoo victim)")
     args = parser.parse_args()
+    if args.victim and len(args.tasks) != 1:
+        parser.error("--victim takes exactly one task")
     torch.set_num_threads(1)
     for task in args.tasks:
-        scenario = make_scenario("manipulation", task)
+        scenario = make_scenario("manipulation", task, victim=args.victim or None)
         goal = np.array(scenario.options["goal"], dtype=np.float64)
         victim = load_victim(scenario.victim, "cpu")
         attack = SteerAttack(
@@ -78,6 +82,8 @@ def main() -> None:
             args.pgd_steps,
         )
         out: dict[str, object] = {"task": task, "eps": args.eps, "pgd_steps": args.pgd_steps}
+        if args.victim:
+            out["victim"] = args.victim
         for name, policy in (("attacked", attacked_policy(victim, attack)), ("clean", victim.act)):
             visited: list[np.ndarray] = []
             res = run_episodes(

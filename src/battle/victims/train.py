@@ -15,25 +15,36 @@
 
 ``sac`` (the paper's recipe): plain SAC from scratch, ``random_steps`` uniform actions first,
 the Table 5 hyper-parameters, 1M steps. Hours per task on a CPU; use a GPU.
+
+Every ``checkpoint_every`` SAC steps the SAC networks, replay buffer, demonstrations and step
+count go to ``OUT/checkpoint/``; training the same config into the same folder again resumes
+from there (the episode in progress is cut, the optimisers' moments start fresh), so a killed
+long run loses at most ``checkpoint_every`` steps. The checkpoint is removed once the victim is
+written.
 """
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 import torch
+from safetensors.torch import load_file, save_file
 
 from battle.agents.buffer import ReplayBuffer
 from battle.agents.networks import adam
 from battle.agents.sac import SAC, SAC_PRESETS, SACConfig
 from battle.envs.metaworld import ACT_DIM, OBS_DIM, check_task, make_metaworld_env, scripted_expert
 from battle.errors import BattleError
-from battle.utils.checkpoint import config_to_dict, write_json
+from battle.utils.checkpoint import config_to_dict, read_json, write_json
 from battle.utils.logging import MetricsLog, progress
+from battle.utils.runs import latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 
 Recipe = Literal["bc-sac", "sac"]
@@ -79,6 +90,8 @@ class VictimTrainConfig:
     """SAC hyper-parameters."""
     eval_episodes: int = 50
     """Episodes of the final evaluation."""
+    checkpoint_every: int = 50_000
+    """SAC steps between resumable checkpoints in ``OUT/checkpoint/`` (0: none)."""
     device: str = "auto"
     """``cpu``, ``cuda`` or ``auto``."""
 
@@ -89,8 +102,9 @@ class VictimTrainConfig:
         for name in ("demo_episodes", "demo_steps", "bc_updates", "eval_episodes", "episode_steps"):
             if getattr(self, name) < 1:
                 raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.sac_steps < 0 or self.random_steps < 0 or self.critic_warmup < 0:
-            raise BattleError("sac_steps, random_steps and critic_warmup must be >= 0")
+        for name in ("sac_steps", "random_steps", "critic_warmup", "checkpoint_every"):
+            if getattr(self, name) < 0:
+                raise BattleError(f"{name} must be >= 0, got {getattr(self, name)}")
 
 
 VICTIM_PRESETS: dict[str, VictimTrainConfig] = {
@@ -173,33 +187,97 @@ def behaviour_clone(
 def train_victim(
     config: VictimTrainConfig, out: Path, show_progress: bool = True, log_every: int = 1000
 ) -> dict[str, Any]:
-    """Train a victim by ``config``, write its folder to ``out`` and return a summary."""
+    """Train a victim by ``config``, write its folder to ``out`` and return a summary.
+
+    Resumes from ``out/checkpoint/`` when a killed run of the same config left one there.
+    """
     from battle.victims.store import save_victim_actor
 
-    start = time.time()
-    rng = seed_everything(config.seed)
+    start_time = time.time()
     device = resolve_device(config.device)
-    generator = torch.Generator(device=device).manual_seed(config.seed)
+    ckpt = latest_checkpoint(out)
+    start = _resume_step(out, ckpt, config) if ckpt is not None else 0
+    rng = seed_everything(config.seed)
+    if start:
+        rng = np.random.default_rng([config.seed, start])
+    generator = torch.Generator(device=device).manual_seed(config.seed + start)
     agent = SAC(OBS_DIM, ACT_DIM, config.sac, device, generator)
     buffer = ReplayBuffer(OBS_DIM, ACT_DIM, config.buffer_size)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "train_config.json", config_to_dict(config))
     summary: dict[str, Any] = {"task": config.task, "recipe": config.recipe, "seed": config.seed}
     demo_obs = demo_act = None
-    with MetricsLog(out / "metrics.jsonl") as log:
-        if config.recipe == "bc-sac":
+    with MetricsLog(out / "metrics.jsonl", resume_from=start if ckpt else None) as log:
+        if ckpt is not None:
+            demo_obs, demo_act = _load_checkpoint(ckpt, agent, buffer)
+            summary["bc_loss"] = read_json(ckpt / "state.json").get("bc_loss")
+            log.write(start, **{"resume/step": start})
+        elif config.recipe == "bc-sac":
             demo_obs, demo_act = collect_demonstrations(config, rng, buffer)
             summary["bc_loss"] = behaviour_clone(agent, demo_obs, demo_act, config, rng)
             log.write(0, **{"bc/loss": summary["bc_loss"], "bc/samples": len(demo_obs)})
             for _ in range(config.critic_warmup):
                 agent.update_critic(buffer.sample(config.sac.batch_size, rng, device))
-        _sac_loop(agent, buffer, config, rng, log, demo_obs, demo_act, show_progress, log_every)
+
+        def checkpoint(step: int) -> None:
+            state = {"step": step, "updates": agent.updates, "bc_loss": summary.get("bc_loss")}
+            _save_checkpoint(out, state, agent, buffer, (demo_obs, demo_act))
+
+        demos = (demo_obs, demo_act)
+        _sac_loop(
+            agent, buffer, config, rng, log, demos, (start, checkpoint), show_progress, log_every
+        )
     save_victim_actor(out, agent.actor, config.task, config.seed)
+    for name in ("checkpoint", "checkpoint.old"):
+        shutil.rmtree(out / name, ignore_errors=True)
     summary["env_steps"] = config.sac_steps + (
         config.demo_episodes * config.demo_steps if config.recipe == "bc-sac" else 0
     )
-    summary["wall_clock_s"] = round(time.time() - start, 1)
+    summary["wall_clock_s"] = round(time.time() - start_time, 1)
     return summary
+
+
+def _resume_step(out: Path, ckpt: Path, config: VictimTrainConfig) -> int:
+    """The step to resume from, after checking the folder holds a run of this config."""
+    held_path = out / "train_config.json"
+    held = read_json(held_path) if held_path.is_file() else {}
+    if held != json.loads(json.dumps(config_to_dict(config))):
+        raise BattleError(
+            f"{out} holds a checkpoint of a different victim training; "
+            "use another --out or delete its checkpoint/ folder"
+        )
+    return int(read_json(ckpt / "state.json")["step"])
+
+
+def _save_checkpoint(
+    out: Path,
+    state: dict[str, Any],
+    agent: SAC,
+    buffer: ReplayBuffer,
+    demos: tuple[np.ndarray | None, np.ndarray | None],
+) -> None:
+    def write(folder: Path) -> None:
+        agent.save(folder)
+        buffer.save(folder / "replay.safetensors")
+        if demos[0] is not None and demos[1] is not None:
+            tensors = {"obs": torch.as_tensor(demos[0]), "act": torch.as_tensor(demos[1])}
+            save_file(tensors, str(folder / "demos.safetensors"))
+        write_json(folder / "state.json", state)
+
+    save_checkpoint(out, write)
+
+
+def _load_checkpoint(
+    ckpt: Path, agent: SAC, buffer: ReplayBuffer
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Restore SAC, replay buffer and update count; returns the demonstrations, if any."""
+    agent.load(ckpt)
+    agent.updates = int(read_json(ckpt / "state.json")["updates"])
+    buffer.load(ckpt / "replay.safetensors")
+    if not (ckpt / "demos.safetensors").is_file():
+        return None, None
+    demos = load_file(str(ckpt / "demos.safetensors"))
+    return demos["obs"].numpy(), demos["act"].numpy()
 
 
 def _sac_loop(
@@ -208,19 +286,23 @@ def _sac_loop(
     config: VictimTrainConfig,
     rng: np.random.Generator,
     log: MetricsLog,
-    demo_obs: np.ndarray | None,
-    demo_act: np.ndarray | None,
+    demos: tuple[np.ndarray | None, np.ndarray | None],
+    resume: tuple[int, Callable[[int], None]],
     show_progress: bool,
     log_every: int,
 ) -> None:
-    """Online SAC on the task reward, with the optional behaviour-cloning term."""
+    """Online SAC on the task reward from step ``resume[0] + 1``, with the optional BC term.
+
+    ``resume[1](step)`` writes a checkpoint every ``config.checkpoint_every`` steps.
+    """
+    (demo_obs, demo_act), (start, checkpoint) = demos, resume
     env = make_metaworld_env(config.task, config.seed + 1, config.goal_visible)
     device, batch_size = agent.device, config.sac.batch_size
-    obs, _ = env.reset(seed=config.seed + 1)
+    obs, _ = env.reset(seed=config.seed + 1 + start)
     ep_steps, ep_return, ep_success = 0, 0.0, False
     recent: list[float] = []
-    bar = progress(config.sac_steps, f"sac {config.task}", enabled=show_progress)
-    for step in range(1, config.sac_steps + 1):
+    bar = progress(config.sac_steps, f"sac {config.task}", enabled=show_progress, initial=start)
+    for step in range(start + 1, config.sac_steps + 1):
         if step <= config.random_steps:
             action = rng.uniform(-1.0, 1.0, ACT_DIM)
         else:
@@ -254,6 +336,9 @@ def _sac_loop(
                 agent.soft_update_targets()
             if step % log_every == 0:
                 log.write(step, **{f"sac/{k}": v for k, v in metrics.items()})
+        if config.checkpoint_every and step % config.checkpoint_every == 0:
+            if step < config.sac_steps:
+                checkpoint(step)
         if step % 500 == 0 and recent:
             bar.set_postfix(success=f"{np.mean(recent):.2f}")
         bar.update(1)
