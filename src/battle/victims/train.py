@@ -218,12 +218,12 @@ def train_victim(
             log.write(0, **{"bc/loss": summary["bc_loss"], "bc/samples": len(demo_obs)})
             for _ in range(config.critic_warmup):
                 agent.update_critic(buffer.sample(config.sac.batch_size, rng, device))
+        demos = (demo_obs, demo_act)
 
         def checkpoint(step: int) -> None:
             state = {"step": step, "updates": agent.updates, "bc_loss": summary.get("bc_loss")}
-            _save_checkpoint(out, state, agent, buffer, (demo_obs, demo_act))
+            _save_checkpoint(out, state, agent, buffer, demos)
 
-        demos = (demo_obs, demo_act)
         _sac_loop(
             agent, buffer, config, rng, log, demos, (start, checkpoint), show_progress, log_every
         )
@@ -238,10 +238,16 @@ def train_victim(
 
 
 def _resume_step(out: Path, ckpt: Path, config: VictimTrainConfig) -> int:
-    """The step to resume from, after checking the folder holds a run of this config."""
+    """The step to resume from, after checking the folder holds a run of this config.
+
+    The device may differ (a run started on a CPU can go on on a GPU).
+    """
     held_path = out / "train_config.json"
     held = read_json(held_path) if held_path.is_file() else {}
-    if held != json.loads(json.dumps(config_to_dict(config))):
+    held.pop("device", None)
+    wanted = json.loads(json.dumps(config_to_dict(config)))
+    wanted.pop("device", None)
+    if held != wanted:
         raise BattleError(
             f"{out} holds a checkpoint of a different victim training; "
             "use another --out or delete its checkpoint/ folder"
