@@ -35,6 +35,7 @@ from battle.preferences import (
     preference_probability,
     select_pairs,
     train_intention,
+    with_steps,
 )
 from battle.preferences.intention import pearson
 from battle.preferences.labels import LabelledPairs
@@ -335,6 +336,20 @@ def test_knn_state_entropy_on_a_point_cloud() -> None:
 
 
 # --- the PEBBLE component and the intention run -------------------------------------------
+
+
+def test_with_steps_keeps_the_replay_from_wrapping() -> None:
+    demo = PEBBLE_PRESETS["demo"]
+    assert demo.buffer_size == demo.total_steps
+    longer = with_steps(demo, 150_000)
+    assert (longer.total_steps, longer.buffer_size) == (150_000, 150_000)
+    shorter = with_steps(demo, 20_000)
+    assert (shorter.total_steps, shorter.buffer_size) == (20_000, 20_000)
+    small = replace(demo, buffer_size=5000)  # deliberately smaller than the run: kept
+    assert with_steps(small, 150_000).buffer_size == 5000
+    assert with_steps(small, 3000).buffer_size == 3000
+    with pytest.raises(BattleError, match="steps must be > 0"):
+        with_steps(demo, 0)
 
 
 def test_pebble_schedule_budget_and_uniform_first_round(tmp_path: Path) -> None:

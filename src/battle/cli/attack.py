@@ -13,6 +13,7 @@ from battle.attacks.saved import best_snapshot, load_attack, snapshot_folder
 from battle.attacks.threat import ThreatModel, parse_dims
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
+from battle.preferences import with_steps
 from battle.utils.checkpoint import git_revision, read_json, write_json
 from battle.utils.overrides import apply_overrides
 from battle.utils.seeding import seed_everything
@@ -37,7 +38,7 @@ class AttackArgs:
     preset: str = "cpu"
     """paper, cpu, demo or tiny."""
     steps: int = 0
-    """Environment steps; 0 keeps the preset's."""
+    """Environment steps; 0 keeps the preset's. The replay grows with them (it never wraps)."""
     seed: int = 0
     """Seed of everything."""
     victim: str = ""
@@ -86,9 +87,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
     if args.labels:
         pebble = replace(pebble, max_feedback=args.labels)
     if args.steps:
-        pebble = replace(
-            pebble, total_steps=args.steps, buffer_size=min(pebble.buffer_size, args.steps)
-        )
+        pebble = with_steps(pebble, args.steps)
     pebble = replace(pebble, seed=args.seed, device=args.device)
     threat = ThreatModel(eps=args.eps, norm=args.norm, dims=parse_dims(args.dims))  # type: ignore[arg-type]
     config = replace(

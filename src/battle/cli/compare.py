@@ -59,7 +59,7 @@ class CompareArgs:
     episodes: int = 0
     """Evaluation episodes of every attack; 0 keeps each preset's attack_eval_episodes."""
     steps: int = 0
-    """Env steps of every learned method; 0 keeps the preset's."""
+    """Env steps of every learned method; 0 keeps the preset's (the replay grows with them)."""
     labels: int = 0
     """Label budget of every learned method (preference methods); 0 keeps the preset's."""
     override: str = ""

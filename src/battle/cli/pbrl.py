@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -10,7 +10,7 @@ import numpy as np
 
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
-from battle.preferences import load_intention, pebble_preset, train_intention
+from battle.preferences import load_intention, pebble_preset, train_intention, with_steps
 from battle.preferences.teachers import TEACHER_PRESETS
 from battle.report.plots import reward_traces, success_curve
 from battle.utils.overrides import apply_overrides
@@ -29,7 +29,7 @@ class PbrlArgs:
     preset: str = "cpu"
     """paper, cpu, demo or tiny."""
     steps: int = 0
-    """Environment steps; 0 keeps the preset's."""
+    """Environment steps; 0 keeps the preset's. The replay grows with them (it never wraps)."""
     oracle: bool = False
     """Train on the teacher's true reward instead (the oracle comparison)."""
     teacher: str = "oracle"
@@ -59,9 +59,7 @@ def pbrl(args: PbrlArgs) -> dict[str, Any]:
         overrides["max_feedback"] = args.labels
     config = pebble_preset(args.preset, **overrides)
     if args.steps:
-        config = replace(
-            config, total_steps=args.steps, buffer_size=min(config.buffer_size, args.steps)
-        )
+        config = with_steps(config, args.steps)
     config = apply_overrides(config, args.override)
     scenario = make_scenario(args.scenario, args.task)
     tag = "-oracle" if args.oracle else ""

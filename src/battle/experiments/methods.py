@@ -25,7 +25,7 @@ from battle.attacks.sa_rl import train_sa_rl
 from battle.attacks.training import EVAL_SEED_OFFSET
 from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
-from battle.preferences.pebble import PebbleConfig
+from battle.preferences.pebble import PebbleConfig, with_steps
 from battle.utils.checkpoint import write_json
 from battle.utils.logging import MetricsLog
 from battle.utils.overrides import apply_overrides
@@ -44,12 +44,9 @@ def run_name(method: str, seed: int, oracle: bool) -> str:
 
 def _budget(pebble: PebbleConfig, seed: int, steps: int, labels: int) -> PebbleConfig:
     """``pebble`` with ``seed`` and, where non-zero, ``steps`` env steps and ``labels`` labels."""
-    return replace(
-        pebble,
-        seed=seed,
-        total_steps=steps or pebble.total_steps,
-        max_feedback=labels or pebble.max_feedback,
-    )
+    if steps:
+        pebble = with_steps(pebble, steps)
+    return replace(pebble, seed=seed, max_feedback=labels or pebble.max_feedback)
 
 
 def _rl_config(

@@ -21,7 +21,13 @@ from battle.preferences.losses import (
     preference_accuracy,
     preference_probability,
 )
-from battle.preferences.pebble import PEBBLE_PRESETS, Pebble, PebbleConfig, pebble_preset
+from battle.preferences.pebble import (
+    PEBBLE_PRESETS,
+    Pebble,
+    PebbleConfig,
+    pebble_preset,
+    with_steps,
+)
 from battle.preferences.reward_model import EnsembleMLP, RewardEnsemble, RewardModelConfig
 from battle.preferences.segments import EpisodeStore, SegmentPairs, Segments
 from battle.preferences.selection import select_pairs
@@ -62,4 +68,5 @@ __all__ = [
     "select_pairs",
     "state_entropy_reward",
     "train_intention",
+    "with_steps",
 ]

@@ -200,6 +200,20 @@ def pebble_preset(name: str, **overrides: Any) -> PebbleConfig:
     return replace(PEBBLE_PRESETS[name], **overrides)
 
 
+def with_steps(config: PebbleConfig, steps: int) -> PebbleConfig:
+    """``config`` run for ``steps`` env steps, its replay sized so it still never wraps.
+
+    Every preset's replay holds its whole run (PEBBLE's never wraps); a longer run gets a
+    replay as long as the run, a shorter one a replay no longer than the run. A config whose
+    replay was deliberately smaller than its run keeps that size (at most ``steps``).
+    """
+    if steps <= 0:
+        raise BattleError(f"steps must be > 0, got {steps}")
+    whole = config.buffer_size >= config.total_steps
+    buffer = steps if whole else min(config.buffer_size, steps)
+    return replace(config, total_steps=steps, buffer_size=buffer)
+
+
 class Pebble:
     """The preference-learning half of PEBBLE, driven by a learner one step at a time."""
 
