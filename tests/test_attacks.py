@@ -11,7 +11,12 @@ import torch
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import RandomAttack, perturb
 from battle.attacks.battle import BattleConfig, BattleRun, battle_preset, train_battle
-from battle.attacks.saved import average_intention, load_attack, load_intention
+from battle.attacks.saved import (
+    average_adversary,
+    average_intention,
+    load_attack,
+    load_intention,
+)
 from battle.attacks.threat import ThreatModel
 from battle.cli.main import main
 from battle.envs.scenarios import make_scenario
@@ -178,6 +183,28 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert record["final_success_last_step"] == figures["attack"]["success_last"]
     assert record["run_eval"]["eval_episodes"] == own["eval_episodes"]
     assert record["method"] == own["method"] and "random_success_last_step" not in record
+    _, _, adversary = load_attack(run)
+    last, before = (
+        load_tensors(run / "snapshots" / f"step{n:08d}" / "adversary.safetensors")
+        for n in (snaps[-1], snaps[-2])
+    )
+    assert average_adversary(run, adversary, 0) == snaps[-1:]
+    assert all(torch.equal(v, last[k]) for k, v in adversary.net.state_dict().items())
+    assert average_adversary(run, adversary, snaps[-1] - snaps[-2]) == snaps[-2:]
+    for k, v in adversary.net.state_dict().items():
+        torch.testing.assert_close(v, (last[k] + before[k]) / 2)
+    window = str(snaps[-1] - snaps[-2])
+    code = main(
+        [
+            *("eval", str(run), "--average", window, "--episodes", "1", "--no-random"),
+            *("--json", "--record", str(record_file)),
+        ]
+    )
+    figures = json.loads(capsys.readouterr().out)["figures"]
+    assert code == 0 and figures["averaged_snapshots"] == snaps[-2:]
+    assert json.loads(record_file.read_text())["averaged_snapshots"] == snaps[-2:]
+    code = main(["eval", str(run), "--average", window, "--best", "--episodes", "1"])
+    assert code == 2 and "--average alone" in capsys.readouterr().err
     code = main(["eval", str(run), "--snapshot", "999999", "--episodes", "1"])
     assert code == 2 and "no snapshot at step 999999" in capsys.readouterr().err
     code = main(["eval", str(tmp_path / "missing")])

@@ -1,12 +1,14 @@
 """Table of the fresh-episode tests of runs ``benchmarks/battle/PREFIX-seedS``.
 
-    .venv/bin/python benchmarks/battle/summarise_evals.py PREFIX [SEED ...]
+    .venv/bin/python benchmarks/battle/summarise_evals.py PREFIX [--average N] [SEED ...]
 
 Reads what ``eval_faucet_close_demo150k.sh`` writes (``eval30-final.json``,
 ``eval30-best.json``, ``eval100-final.json``; a missing one is shown as "-") and prints a
 Markdown table: last-step (any-step) success of the final adversary on 100 and 30 episodes,
 of the best in-training snapshot on the 30, the clean victim and the random attack, with
-the mean over seeds. Default seeds 1 2 3.
+the mean over seeds. Default seeds 1 2 3. With ``--average N``: the final adversary beside
+the adversary averaged over the last N steps' snapshots (``eval30-avgN.json``,
+``eval100-avgN.json``) on the same episodes.
 """
 
 from __future__ import annotations
@@ -63,7 +65,32 @@ def main(prefix: str, seeds: list[str]) -> None:
     print("\nlast step (any step); best = highest in-training evaluation, tested on the 30")
 
 
+def main_average(prefix: str, average: str, seeds: list[str]) -> None:
+    cols: list[list[tuple[float, float] | None]] = [[], [], [], [], [], []]
+    print(
+        f"| seed | final, 100 ep. | averaged ({average}), 100 ep. | final, 30 ep. "
+        f"| averaged ({average}), 30 ep. | clean (100) | random (100) |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for seed in seeds:
+        run = BENCH / f"{prefix}-seed{seed}"
+        names = ("100-final", f"100-avg{average}", "30-final", f"30-avg{average}")
+        e100, a100, e30, a30 = (_figures(run, f"eval{n}.json") for n in names)
+        clean = a100 or e100
+        row = [_rate(e100), _rate(a100), _rate(e30), _rate(a30)]
+        row += [_rate(clean, "clean"), _rate(clean, "random")]
+        for col, rate in zip(cols, row, strict=True):
+            col.append(rate)
+        print(f"| {seed} | " + " | ".join(_cell(r) for r in row) + " |")
+    print("| mean | " + " | ".join(_cell(_mean(c)) for c in cols) + " |")
+    print("\nlast step (any step)")
+
+
 if __name__ == "__main__":
     if len(sys.argv) < 2:
         raise SystemExit(__doc__)
-    main(sys.argv[1], sys.argv[2:] or ["1", "2", "3"])
+    rest = sys.argv[2:]
+    if rest[:1] == ["--average"]:
+        main_average(sys.argv[1], rest[1], rest[2:] or ["1", "2", "3"])
+    else:
+        main(sys.argv[1], rest or ["1", "2", "3"])

@@ -69,27 +69,65 @@ def load_intention(
     return agent, False
 
 
+def _snapshot_mean(
+    run: Path, file: str, what: str, first: int, last: int
+) -> tuple[dict[str, Any], list[int]]:
+    """Entry-by-entry mean of the ``file`` weights (``what``: their name in errors) that
+    ``run``'s snapshots from step ``first`` to ``last`` hold, and those snapshots' steps."""
+    import torch
+
+    from battle.attacks.battle import SNAPSHOTS
+    from battle.utils.checkpoint import load_tensors
+
+    folders = sorted(
+        p
+        for p in (run / SNAPSHOTS).glob("step*")
+        if first <= int(p.name.removeprefix("step")) <= last and (p / file).is_file()
+    )
+    if not folders:
+        raise BattleError(f"{run} has no snapshot with {what} in [{first}, {last}]")
+    saved = [load_tensors(p / file) for p in folders]
+    mean = {k: torch.stack([w[k] for w in saved]).mean(0) for k in saved[0]}
+    return mean, [int(p.name.removeprefix("step")) for p in folders]
+
+
 def average_intention(run: Path, agent: Any, first: int, last: int) -> list[int]:
     """Load into ``agent.actor`` the plain average of the intention actors that ``run``'s
     snapshots from step ``first`` to ``last`` hold (the weights, entry by entry); the steps.
 
     An analysis of a finished run: a stand-in for a Polyak-averaged intention policy.
     """
-    import torch
+    from battle.attacks.battle import INTENTION_SNAPSHOT
 
-    from battle.attacks.battle import INTENTION_SNAPSHOT, SNAPSHOTS
-    from battle.utils.checkpoint import load_tensors
+    mean, steps = _snapshot_mean(run, INTENTION_SNAPSHOT, "an intention actor", first, last)
+    agent.actor.load_state_dict(mean)
+    return steps
 
-    folders = sorted(
-        p
+
+def average_adversary(run: Path, adversary: Adversary, last_steps: int) -> list[int]:
+    """Load into ``adversary`` the plain average of the adversary snapshots of ``run``'s last
+    ``last_steps`` env steps (those at most ``last_steps`` before its latest snapshot, which
+    is included; the weights, entry by entry); the steps averaged.
+
+    Successive snapshots of one run can differ a lot in success (the adversary follows a
+    moving intention policy); their average is a steadier attack, as an averaged intention
+    is a steadier policy (stochastic weight averaging, applied after training).
+    """
+    from battle.attacks.battle import SNAPSHOTS
+
+    if last_steps < 0:
+        raise BattleError(f"the averaging window must be >= 0 steps, got {last_steps}")
+    steps = sorted(
+        int(p.name.removeprefix("step"))
         for p in (run / SNAPSHOTS).glob("step*")
-        if first <= int(p.name.removeprefix("step")) <= last and (p / INTENTION_SNAPSHOT).is_file()
+        if (p / "adversary.safetensors").is_file()
     )
-    if not folders:
-        raise BattleError(f"{run} has no snapshot with an intention actor in [{first}, {last}]")
-    saved = [load_tensors(p / INTENTION_SNAPSHOT) for p in folders]
-    agent.actor.load_state_dict({k: torch.stack([w[k] for w in saved]).mean(0) for k in saved[0]})
-    return [int(p.name.removeprefix("step")) for p in folders]
+    if not steps:
+        raise BattleError(f"{run} has no adversary snapshots (a BATTLE run saves them)")
+    first = steps[-1] - last_steps
+    mean, used = _snapshot_mean(run, "adversary.safetensors", "an adversary", first, steps[-1])
+    adversary.net.load_state_dict(mean)
+    return used
 
 
 def snapshot_folder(run: Path, step: int) -> Path:

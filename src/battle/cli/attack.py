@@ -9,7 +9,7 @@ from typing import Any
 from battle.attacks.base import RandomAttack, attacked_policy, evaluate_attack
 from battle.attacks.battle import BattleConfig, battle_preset, train_battle
 from battle.attacks.records import evaluation_record
-from battle.attacks.saved import best_snapshot, load_attack, snapshot_folder
+from battle.attacks.saved import average_adversary, best_snapshot, load_attack, snapshot_folder
 from battle.attacks.threat import ThreatModel, parse_dims
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
@@ -132,6 +132,11 @@ def format_report(r: dict[str, Any], label: str = "BATTLE") -> str:
             f"  random attack: any step {rnd['success_any']:.1%}, "
             f"last step {rnd['success_last']:.1%}"
         )
+    if "averaged_snapshots" in f:
+        steps = f["averaged_snapshots"]
+        lines.append(
+            f"  adversary: average of {len(steps)} snapshots, steps {steps[0]}-{steps[-1]}"
+        )
     if "best_snapshot" in f:
         b = f["best_snapshot"]
         lines.append(
@@ -155,6 +160,10 @@ class EvalRunArgs:
     best: bool = False
     """Evaluate the snapshot with the best in-training success instead (those evaluations
     used other env seeds, so they act as a validation set; ties go to the latest step)."""
+    average: int = 0
+    """Evaluate the plain average of the adversary snapshots of the run's last N env steps
+    instead (weights averaged entry by entry, the latest snapshot included; 0: off; BATTLE
+    runs). Successive snapshots can differ a lot in success; their average is steadier."""
     episodes: int = 20
     """Episodes to evaluate."""
     seed: int = 30_000
@@ -184,14 +193,19 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
         if args.snapshot:
             raise BattleError("give --snapshot or --best, not both")
         chosen = best_snapshot(run)[0]
+    if args.average and (args.best or args.snapshot):
+        raise BattleError("give --average alone, not with --snapshot or --best")
     if chosen:
         checkpoint = snapshot_folder(run, chosen)
     scenario, victim, adversary = load_attack(run, checkpoint)
+    averaged = average_adversary(run, adversary, args.average) if args.average else []
     report = evaluate_attack(scenario, victim, adversary, args.episodes, args.seed, args.progress)
     figures = report.summary()
     figures["eval_seed"] = args.seed
     if chosen:
         figures["snapshot_step"] = chosen
+    if averaged:
+        figures["averaged_snapshots"] = averaged
     if args.random:
         rnd = RandomAttack(adversary.threat, victim.obs_dim, seed=args.seed)
         figures["random"] = evaluate_attack(
