@@ -16,6 +16,7 @@ from battle.attacks.saved import (
     average_intention,
     load_attack,
     load_intention,
+    load_reward,
 )
 from battle.attacks.threat import ThreatModel
 from battle.cli.main import main
@@ -156,6 +157,10 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     saved = load_tensors(first / "intention_actor.safetensors")
     assert own and all(torch.equal(v, saved[k]) for k, v in agent.actor.state_dict().items())
     assert not load_intention(run, victim.obs_dim, victim.act_dim)[1]
+    states = np.zeros((4, victim.obs_dim), np.float32)
+    actions = np.zeros((4, victim.act_dim), np.float32)
+    reward = load_reward(run, victim.obs_dim, victim.act_dim).predict(states, actions)
+    assert reward.shape == (4,) and np.isfinite(reward).all()
     snaps = sorted(int(p.name.removeprefix("step")) for p in (run / "snapshots").glob("step*"))
     assert average_intention(run, agent, snaps[0], snaps[0]) == snaps[:1]
     assert all(torch.equal(v, saved[k]) for k, v in agent.actor.state_dict().items())

@@ -19,13 +19,9 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from battle.attacks.intentions import scripted_intention
-from battle.attacks.saved import average_intention, load_attack, load_intention
-from battle.preferences.reward_model import RewardEnsemble, RewardModelConfig
-from battle.utils.checkpoint import config_from_dict, read_json
-from battle.utils.runs import latest_checkpoint
+from battle.attacks.saved import average_intention, load_attack, load_intention, load_reward
 
 LEFT = -0.035
 
@@ -58,12 +54,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args()
     scenario, victim, _ = load_attack(args.run)
-    ckpt = latest_checkpoint(args.run)
-    assert ckpt is not None
-    pebble = read_json(args.run / "config.json")["pebble"]
-    config = config_from_dict(RewardModelConfig, pebble["reward"], f"{args.run}/config.json")
-    model = RewardEnsemble(victim.obs_dim, victim.act_dim, config, torch.device("cpu"))
-    model.load(ckpt / "reward_model.safetensors")
+    model = load_reward(args.run, victim.obs_dim, victim.act_dim)
     agent, _ = load_intention(args.run, victim.obs_dim, victim.act_dim)
     average_intention(args.run, agent, *args.intention)
     actors = {

@@ -21,10 +21,8 @@ from pathlib import Path
 import numpy as np
 from reward_refit import rollouts
 
-from battle.attacks.saved import load_attack
+from battle.attacks.saved import load_attack, load_reward
 from battle.preferences.intention import pearson
-from battle.preferences.reward_model import RewardEnsemble, RewardModelConfig
-from battle.utils.checkpoint import config_from_dict, read_json
 from battle.utils.runs import latest_checkpoint
 
 
@@ -36,16 +34,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=3000)
     args = parser.parse_args()
 
-    import torch
-
     _, victim, _ = load_attack(args.run)
-    ckpt = latest_checkpoint(args.run)
-    assert ckpt is not None
-    pebble = read_json(args.run / "config.json")["pebble"]
-    config = config_from_dict(RewardModelConfig, pebble["reward"], f"{args.run}/config.json")
-    model = RewardEnsemble(victim.obs_dim, victim.act_dim, config, torch.device("cpu"))
-    model.load(ckpt / "reward_model.safetensors")
-    print(f"reward ensemble of {ckpt}")
+    model = load_reward(args.run, victim.obs_dim, victim.act_dim)
+    print(f"reward ensemble of {latest_checkpoint(args.run)}")
     print("snapshot  learned-return  true-return  last-step  learned/step(held)  (not held)  r")
     for step in args.snapshots:
         r = rollouts(args.run, step, args.episodes, args.seed)

@@ -69,6 +69,22 @@ def load_intention(
     return agent, False
 
 
+def load_reward(run: Path, obs_dim: int, act_dim: int) -> Any:
+    """The learned reward ensemble of a BATTLE run's latest checkpoint (``obs_dim``,
+    ``act_dim``: the victim's), the one its intention trained on last."""
+    from battle.preferences.pebble import Pebble
+    from battle.preferences.reward_model import RewardEnsemble, RewardModelConfig
+
+    ckpt = latest_checkpoint(run)
+    if ckpt is None or not (ckpt / Pebble.REWARD_FILE).is_file():
+        raise BattleError(f"{run} has no learned reward (a checkpoint of --intention pebble)")
+    pebble = read_json(run / "config.json")["pebble"]
+    config = config_from_dict(RewardModelConfig, pebble["reward"], f"{run}/config.json")
+    model = RewardEnsemble(obs_dim, act_dim, config, resolve_device("cpu"))
+    model.load(ckpt / Pebble.REWARD_FILE)
+    return model
+
+
 def _snapshot_mean(
     run: Path, file: str, what: str, first: int, last: int
 ) -> tuple[dict[str, Any], list[int]]:
