@@ -22,10 +22,9 @@ from pathlib import Path
 
 import torch
 
+from battle.attacks.adversary import ADVERSARY_FILE
 from battle.attacks.base import evaluate_attack
-from battle.attacks.battle import SNAPSHOTS
-from battle.attacks.saved import load_attack
-from battle.utils.checkpoint import load_tensors
+from battle.attacks.saved import load_attack, mean_weights, snapshot_weights
 from battle.utils.seeding import seed_everything
 
 
@@ -39,20 +38,11 @@ def main() -> None:
     parser.add_argument("--each", action="store_true")
     parser.add_argument("--outputs", action="store_true", help="average the perturbations")
     args = parser.parse_args()
-    folders = sorted(
-        p
-        for p in (args.run / SNAPSHOTS).glob("step*")
-        if args.first <= int(p.name.removeprefix("step")) <= args.last
-        and (p / "adversary.safetensors").is_file()
-    )
-    if not folders:
-        raise SystemExit(f"{args.run} has no adversary snapshot in [{args.first}, {args.last}]")
+    saved, steps = snapshot_weights(args.run, ADVERSARY_FILE, "an adversary", args.first, args.last)
     scenario, victim, adversary = load_attack(args.run)
-    saved = [load_tensors(p / "adversary.safetensors") for p in folders]
 
     def test(name: str, weights: list[dict[str, torch.Tensor]]) -> None:
-        mean = {k: torch.stack([w[k] for w in weights]).mean(0) for k in weights[0]}
-        adversary.net.load_state_dict(mean)
+        adversary.net.load_state_dict(mean_weights(weights))
         seed_everything(args.seed)
         a = evaluate_attack(
             scenario, victim, adversary, args.episodes, args.seed, with_clean=False
@@ -60,8 +50,8 @@ def main() -> None:
         print(f"{name}: last step {a.success_last:.1%}, any step {a.success_any:.1%}", flush=True)
 
     if args.each:
-        for p, w in zip(folders, saved, strict=True):
-            test(p.name, [w])
+        for step, w in zip(steps, saved, strict=True):
+            test(f"step{step:08d}", [w])
     if args.outputs:
         nets = []
         for w in saved:
@@ -83,7 +73,7 @@ def main() -> None:
             f"any step {r.success_any:.1%}"
         )
         return
-    test(f"average of {folders[0].name}..{folders[-1].name} ({len(folders)})", saved)
+    test(f"average of step{steps[0]:08d}..step{steps[-1]:08d} ({len(steps)})", saved)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,9 @@ from battle.agents.networks import TanhGaussianActor, adam
 from battle.attacks.threat import ThreatModel
 from battle.utils.checkpoint import load_weights, save_weights
 
+ADVERSARY_FILE = "adversary.safetensors"
+"""The adversary's weights in a checkpoint or snapshot folder."""
+
 
 class Adversary:
     """pi_alpha with its optimiser (implements :class:`~battle.attacks.base.Attack`)."""
@@ -52,10 +55,10 @@ class Adversary:
         self.opt.step()
 
     def save(self, folder: Path) -> None:
-        save_weights(folder / "adversary.safetensors", self.net)
+        save_weights(folder / ADVERSARY_FILE, self.net)
 
     def load(self, folder: Path) -> None:
-        load_weights(folder / "adversary.safetensors", self.net)
+        load_weights(folder / ADVERSARY_FILE, self.net)
 
 
 def untrained_adversary(

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from battle.attacks.adversary import Adversary
+from battle.attacks.adversary import ADVERSARY_FILE, Adversary
 from battle.attacks.config import BattleConfig
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
@@ -85,13 +85,11 @@ def load_reward(run: Path, obs_dim: int, act_dim: int) -> Any:
     return model
 
 
-def _snapshot_mean(
+def snapshot_weights(
     run: Path, file: str, what: str, first: int, last: int
-) -> tuple[dict[str, Any], list[int]]:
-    """Entry-by-entry mean of the ``file`` weights (``what``: their name in errors) that
-    ``run``'s snapshots from step ``first`` to ``last`` hold, and those snapshots' steps."""
-    import torch
-
+) -> tuple[list[dict[str, Any]], list[int]]:
+    """The ``file`` weights (``what``: their name in errors) that ``run``'s snapshots from
+    step ``first`` to ``last`` hold, in step order, and those snapshots' steps."""
     from battle.attacks.battle import SNAPSHOTS
     from battle.utils.checkpoint import load_tensors
 
@@ -103,8 +101,14 @@ def _snapshot_mean(
     if not folders:
         raise BattleError(f"{run} has no snapshot with {what} in [{first}, {last}]")
     saved = [load_tensors(p / file) for p in folders]
-    mean = {k: torch.stack([w[k] for w in saved]).mean(0) for k in saved[0]}
-    return mean, [int(p.name.removeprefix("step")) for p in folders]
+    return saved, [int(p.name.removeprefix("step")) for p in folders]
+
+
+def mean_weights(saved: list[dict[str, Any]]) -> dict[str, Any]:
+    """Entry-by-entry mean of state dicts with the same keys and shapes."""
+    import torch
+
+    return {k: torch.stack([w[k] for w in saved]).mean(0) for k in saved[0]}
 
 
 def average_intention(run: Path, agent: Any, first: int, last: int) -> list[int]:
@@ -115,8 +119,8 @@ def average_intention(run: Path, agent: Any, first: int, last: int) -> list[int]
     """
     from battle.attacks.battle import INTENTION_SNAPSHOT
 
-    mean, steps = _snapshot_mean(run, INTENTION_SNAPSHOT, "an intention actor", first, last)
-    agent.actor.load_state_dict(mean)
+    saved, steps = snapshot_weights(run, INTENTION_SNAPSHOT, "an intention actor", first, last)
+    agent.actor.load_state_dict(mean_weights(saved))
     return steps
 
 
@@ -136,13 +140,13 @@ def average_adversary(run: Path, adversary: Adversary, last_steps: int) -> list[
     steps = sorted(
         int(p.name.removeprefix("step"))
         for p in (run / SNAPSHOTS).glob("step*")
-        if (p / "adversary.safetensors").is_file()
+        if (p / ADVERSARY_FILE).is_file()
     )
     if not steps:
         raise BattleError(f"{run} has no adversary snapshots (a BATTLE run saves them)")
     first = steps[-1] - last_steps
-    mean, used = _snapshot_mean(run, "adversary.safetensors", "an adversary", first, steps[-1])
-    adversary.net.load_state_dict(mean)
+    saved, used = snapshot_weights(run, ADVERSARY_FILE, "an adversary", first, steps[-1])
+    adversary.net.load_state_dict(mean_weights(saved))
     return used
 
 

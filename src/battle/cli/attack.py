@@ -189,12 +189,12 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     if args.record and not (run / "result.json").is_file():
         raise BattleError(f"--record needs a finished run: {run} has no result.json")
     checkpoint, chosen = None, args.snapshot
+    if args.average and (args.best or args.snapshot):
+        raise BattleError("give --average alone, not with --snapshot or --best")
     if args.best:
         if args.snapshot:
             raise BattleError("give --snapshot or --best, not both")
         chosen = best_snapshot(run)[0]
-    if args.average and (args.best or args.snapshot):
-        raise BattleError("give --average alone, not with --snapshot or --best")
     if chosen:
         checkpoint = snapshot_folder(run, chosen)
     scenario, victim, adversary = load_attack(run, checkpoint)
