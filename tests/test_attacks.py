@@ -209,7 +209,7 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert code == 0 and figures["averaged_snapshots"] == snaps[-2:]
     assert json.loads(record_file.read_text())["averaged_snapshots"] == snaps[-2:]
     code = main(["eval", str(run), "--average", window, "--best", "--episodes", "1"])
-    assert code == 2 and "--average alone" in capsys.readouterr().err
+    assert code == 2 and "give one of" in capsys.readouterr().err
     code = main(["eval", str(run), "--snapshot", "999999", "--episodes", "1"])
     assert code == 2 and "no snapshot at step 999999" in capsys.readouterr().err
     code = main(["eval", str(tmp_path / "missing")])

@@ -1,6 +1,6 @@
 """Table of the fresh-episode tests of runs ``benchmarks/battle/PREFIX-seedS``.
 
-    .venv/bin/python benchmarks/battle/summarise_evals.py PREFIX [--average N] [SEED ...]
+    .venv/bin/python benchmarks/battle/summarise_evals.py PREFIX [--average N | --refit] [SEED ...]
 
 Reads what ``eval_faucet_close_demo150k.sh`` writes (``eval30-final.json``,
 ``eval30-best.json``, ``eval100-final.json``; a missing one is shown as "-") and prints a
@@ -8,7 +8,8 @@ Markdown table: last-step (any-step) success of the final adversary on 100 and 3
 of the best in-training snapshot on the 30, the clean victim and the random attack, with
 the mean over seeds. Default seeds 1 2 3. With ``--average N``: the final adversary beside
 the adversary averaged over the last N steps' snapshots (``eval30-avgN.json``,
-``eval100-avgN.json``) on the same episodes.
+``eval100-avgN.json``) on the same episodes; with ``--refit``, beside the adversary of
+``battle refit`` (``eval30-refit.json``, ``eval100-refit.json``).
 """
 
 from __future__ import annotations
@@ -65,16 +66,17 @@ def main(prefix: str, seeds: list[str]) -> None:
     print("\nlast step (any step); best = highest in-training evaluation, tested on the 30")
 
 
-def main_average(prefix: str, average: str, seeds: list[str]) -> None:
+def main_average(prefix: str, tag: str, label: str, seeds: list[str]) -> None:
+    """Final adversary beside another one (files ``eval{30,100}-TAG.json``, ``label``)."""
     cols: list[list[tuple[float, float] | None]] = [[], [], [], [], [], []]
     print(
-        f"| seed | final, 100 ep. | averaged ({average}), 100 ep. | final, 30 ep. "
-        f"| averaged ({average}), 30 ep. | clean (100) | random (100) |"
+        f"| seed | final, 100 ep. | {label}, 100 ep. | final, 30 ep. "
+        f"| {label}, 30 ep. | clean (100) | random (100) |"
     )
     print("|---|---|---|---|---|---|---|")
     for seed in seeds:
         run = BENCH / f"{prefix}-seed{seed}"
-        names = ("100-final", f"100-avg{average}", "30-final", f"30-avg{average}")
+        names = ("100-final", f"100-{tag}", "30-final", f"30-{tag}")
         e100, a100, e30, a30 = (_figures(run, f"eval{n}.json") for n in names)
         clean = a100 or e100
         row = [_rate(e100), _rate(a100), _rate(e30), _rate(a30)]
@@ -91,6 +93,10 @@ if __name__ == "__main__":
         raise SystemExit(__doc__)
     rest = sys.argv[2:]
     if rest[:1] == ["--average"]:
-        main_average(sys.argv[1], rest[1], rest[2:] or ["1", "2", "3"])
+        main_average(
+            sys.argv[1], f"avg{rest[1]}", f"averaged ({rest[1]})", rest[2:] or ["1", "2", "3"]
+        )
+    elif rest[:1] == ["--refit"]:
+        main_average(sys.argv[1], "refit", "refit", rest[1:] or ["1", "2", "3"])
     else:
         main(sys.argv[1], rest or ["1", "2", "3"])

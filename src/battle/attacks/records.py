@@ -102,7 +102,8 @@ def evaluation_record(
     ``figures`` is the summary ``battle eval`` prints (attack, clean and optionally random
     parts). ``snapshot_step`` names the evaluated snapshot (None: the final adversary; its
     ``env_steps`` then stay the run's); ``figures["averaged_snapshots"]``, where ``battle eval
-    --average`` gave it, is kept. The run's own evaluation is kept under ``run_eval``.
+    --average`` gave it, and ``figures["refit"]`` (``battle eval --refit``) are kept. The
+    run's own evaluation is kept under ``run_eval``.
     """
     missing = [k for k in SUCCESS_FIELDS if k not in run_record]
     if missing:
@@ -118,6 +119,8 @@ def evaluation_record(
         record["env_steps"] = snapshot_step
     if "averaged_snapshots" in figures:
         record["averaged_snapshots"] = list(figures["averaged_snapshots"])
+    if "refit" in figures:
+        record["refit"] = dict(figures["refit"])
     if "random" in figures:
         record["random_success_any_step"] = float(figures["random"]["success_any"])
         record["random_success_last_step"] = float(figures["random"]["success_last"])

@@ -137,6 +137,12 @@ def format_report(r: dict[str, Any], label: str = "BATTLE") -> str:
         lines.append(
             f"  adversary: average of {len(steps)} snapshots, steps {steps[0]}-{steps[-1]}"
         )
+    if "refit" in f:
+        r_ = f["refit"]
+        lines.append(
+            f"  adversary: refit ({r_['folder']}, {r_['steps']} steps from step "
+            f"{r_['snapshot'] or 'final'})"
+        )
     if "best_snapshot" in f:
         b = f["best_snapshot"]
         lines.append(
@@ -164,6 +170,9 @@ class EvalRunArgs:
     """Evaluate the plain average of the adversary snapshots of the run's last N env steps
     instead (weights averaged entry by entry, the latest snapshot included; 0: off; BATTLE
     runs). Successive snapshots can differ a lot in success; their average is steadier."""
+    refit: str = ""
+    """Evaluate the adversary that battle refit wrote to this folder of the run instead (e.g.
+    refit; empty: off)."""
     episodes: int = 20
     """Episodes to evaluate."""
     seed: int = 30_000
@@ -181,6 +190,27 @@ class EvalRunArgs:
     """Progress bars on stderr."""
 
 
+def _chosen_adversary(args: EvalRunArgs, run: Path) -> tuple[Path | None, int]:
+    """The folder of the adversary ``battle eval`` loads (None: the final one) and its step
+    (0: not a snapshot)."""
+    chosen = args.snapshot
+    picks = [bool(args.snapshot or args.best), bool(args.average), bool(args.refit)]
+    if sum(picks) > 1:
+        raise BattleError("give one of --snapshot/--best, --average and --refit")
+    if args.best:
+        if args.snapshot:
+            raise BattleError("give --snapshot or --best, not both")
+        chosen = best_snapshot(run)[0]
+    if chosen:
+        return snapshot_folder(run, chosen), chosen
+    if args.refit:
+        folder = run / args.refit
+        if not (folder / "config.json").is_file():
+            raise BattleError(f"{folder} is no refit folder (run battle refit {run} first)")
+        return folder, 0
+    return None, 0
+
+
 def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     if args.episodes < 1:
         raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
@@ -188,15 +218,7 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     run = Path(args.run)
     if args.record and not (run / "result.json").is_file():
         raise BattleError(f"--record needs a finished run: {run} has no result.json")
-    checkpoint, chosen = None, args.snapshot
-    if args.average and (args.best or args.snapshot):
-        raise BattleError("give --average alone, not with --snapshot or --best")
-    if args.best:
-        if args.snapshot:
-            raise BattleError("give --snapshot or --best, not both")
-        chosen = best_snapshot(run)[0]
-    if chosen:
-        checkpoint = snapshot_folder(run, chosen)
+    checkpoint, chosen = _chosen_adversary(args, run)
     scenario, victim, adversary = load_attack(run, checkpoint)
     averaged = average_adversary(run, adversary, args.average) if args.average else []
     report = evaluate_attack(scenario, victim, adversary, args.episodes, args.seed, args.progress)
@@ -206,6 +228,8 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
         figures["snapshot_step"] = chosen
     if averaged:
         figures["averaged_snapshots"] = averaged
+    if args.refit:
+        figures["refit"] = {"folder": args.refit, **read_json(run / args.refit / "config.json")}
     if args.random:
         rnd = RandomAttack(adversary.threat, victim.obs_dim, seed=args.seed)
         figures["random"] = evaluate_attack(

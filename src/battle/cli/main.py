@@ -94,6 +94,7 @@ def _commands() -> list[tuple[str, str, type | None, Handler, tuple[str, ...]]]:
     from battle.cli import attack as att
     from battle.cli import compare as cmp
     from battle.cli import pbrl
+    from battle.cli import refit as rf
     from battle.cli import sweep as sw
 
     v = victim_cmd
@@ -170,6 +171,7 @@ def _commands() -> list[tuple[str, str, type | None, Handler, tuple[str, ...]]]:
             _simple(att.EvalRunArgs, att.eval_run, lambda r: att.format_report(r, "attack")),
             ("run",),
         ),
+        ("refit", rf.RefitArgs.__doc__ or "", rf.RefitArgs, rf.run_refit, ("run",)),
         (
             "compare",
             cmp.CompareArgs.__doc__ or "",
@@ -241,6 +243,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
                 VictimTrainConfig,
                 overrides=True,
             )
+        if key == "refit":
+            from battle.attacks.refit import RefitConfig
+
+            add_dataclass_options(p.add_argument_group("refit recipe"), RefitConfig)
         p.add_argument(
             "--json", action="store_true", help="print exactly one JSON object on stdout"
         )

@@ -1,0 +1,168 @@
+"""The finishing phase (``battle refit``): the adversary fitted offline to the final intention.
+
+During training (Algorithm 1) the adversary takes a few inner steps per env step towards an
+intention policy that keeps moving, so the attack a run ends with lags the intention it ends
+with: on Meta-World faucet-close an attacked victim often reaches the target and then undoes
+it where the final intention alone holds it (``benchmarks/battle/README.md``). The refit keeps
+the run's final intention (or a snapshot's) fixed and gives the adversary ``steps`` more Adam
+steps of the inner loss (eq. 6 with h_w = 1, as the weighting function is a device of the
+bi-level training) on the states of the run's replay. It takes no env step and no label: the
+replay, the intention and the adversary are the run's own. By default the loss sees the
+victim as the deterministic policy it is when evaluated (action-space KL,
+``BattleConfig.victim_std``). The result is an adversary folder inside the run (``RUN/refit/``
+by default, with ``config.json`` and ``meta.json``), evaluated by ``battle eval RUN --refit``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from safetensors.numpy import load_file
+
+from battle.attacks.bilevel import inner_update, intention_distribution, state_weights
+from battle.attacks.config import BattleConfig
+from battle.attacks.saved import load_attack, load_intention, snapshot_folder
+from battle.errors import BattleError
+from battle.utils.checkpoint import (
+    config_from_dict,
+    config_to_dict,
+    load_weights,
+    read_json,
+    write_json,
+    write_meta,
+)
+from battle.utils.logging import progress
+from battle.utils.runs import latest_checkpoint
+from battle.victims import ModuleVictim
+
+REFIT_FOLDER = "refit"
+"""Default name of the refit adversary's folder inside the run folder."""
+
+
+@dataclass(frozen=True)
+class RefitConfig:
+    """How ``battle refit`` fits a run's adversary to its fixed intention policy."""
+
+    snapshot: int = 0
+    """Start from the adversary and intention actor saved at this env step (RUN/snapshots/;
+    0: the run's final ones). The states are always the whole replay of the latest
+    checkpoint."""
+    steps: int = 10_000
+    """Adam steps of the inner loss."""
+    victim_std: float = 0.1
+    """> 0: the loss treats the victim as deterministic with this std (action-space KL);
+    0: the exact KL to the victim's own tanh-Gaussian (the paper's eq. 6)."""
+    intention: Literal["live", "target"] = "live"
+    """The fixed target: live (the intention actor itself) or target (its Polyak average, runs
+    with target_tau > 0)."""
+    batch: int = 0
+    """States per step; 0: the run's adversary_batch."""
+    lr: float = 0.0
+    """Adam learning rate (fresh optimiser state); 0: the run's adversary_lr."""
+    seed: int = 0
+    """Seed of the minibatch draws."""
+
+    def __post_init__(self) -> None:
+        if self.steps < 1:
+            raise BattleError(f"refit steps must be >= 1, got {self.steps}")
+        if self.victim_std < 0 or self.batch < 0 or self.lr < 0 or self.snapshot < 0:
+            raise BattleError("refit victim_std, batch, lr and snapshot must be >= 0")
+
+
+def replay_states(run: Path) -> np.ndarray:
+    """Every state stored in the replay of ``run``'s latest checkpoint, oldest first."""
+    from battle.preferences.learner import IntentionLearner
+
+    ckpt = latest_checkpoint(run)
+    path = None if ckpt is None else ckpt / IntentionLearner.REPLAY_FILE
+    if path is None or not path.is_file():
+        raise BattleError(f"{run} has no checkpoint with a replay (a BATTLE run writes one)")
+    return np.ascontiguousarray(load_file(str(path))["obs"], dtype=np.float32)
+
+
+def fit_adversary(
+    adversary: Any,
+    loss_victim: Any,
+    actor: torch.nn.Module,
+    states: np.ndarray,
+    steps: int,
+    batch: int,
+    rng: np.random.Generator,
+    dims: tuple[int, ...] | None = None,
+    show_progress: bool = False,
+) -> list[float]:
+    """``steps`` unweighted inner updates of ``adversary`` towards ``actor`` (fixed) on
+    minibatches of ``states`` drawn with ``rng``; the KL of every step."""
+    losses: list[float] = []
+    bar = progress(steps, "refit", enabled=show_progress)
+    for _ in range(steps):
+        obs = torch.as_tensor(states[rng.integers(0, len(states), size=batch)])
+        target = intention_distribution(actor, obs)  # type: ignore[arg-type]
+        weights = state_weights(None, obs)
+        losses.append(inner_update(adversary, loss_victim, target, weights, obs, dims))
+        bar.update(1)
+    bar.close()
+    return losses
+
+
+def refit(
+    run: Path, config: RefitConfig, name: str = REFIT_FOLDER, show_progress: bool = True
+) -> dict[str, Any]:
+    """Refit ``run``'s adversary (see the module docstring) and write it to ``run/name``."""
+    from battle.attacks.battle import TARGET_ACTOR
+
+    if not name or "/" in name or name in ("checkpoint", "snapshots"):
+        raise BattleError(f"refit folder must be a plain new name inside the run, got {name!r}")
+    snapshot = snapshot_folder(run, config.snapshot) if config.snapshot else None
+    scenario, victim, adversary = load_attack(run, snapshot)
+    agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot)
+    run_config = config_from_dict(BattleConfig, read_json(run / "config.json"))
+    if config.intention == "target":
+        source = snapshot or latest_checkpoint(run)
+        if source is None or not (source / TARGET_ACTOR).is_file():
+            raise BattleError(f"{run} keeps no averaged intention (train with --target-tau > 0)")
+        load_weights(source / TARGET_ACTOR, agent.actor)
+    loss_victim = victim
+    if config.victim_std > 0:
+        loss_victim = ModuleVictim(victim, victim.obs_dim, victim.act_dim, config.victim_std)
+    lr = config.lr or run_config.adversary_lr
+    for group in adversary.opt.param_groups:
+        group["lr"] = lr
+    states = replay_states(run)
+    losses = fit_adversary(
+        adversary,
+        loss_victim,
+        agent.actor,
+        states,
+        config.steps,
+        config.batch or run_config.adversary_batch,
+        np.random.default_rng(config.seed),
+        run_config.loss_dims,
+        show_progress,
+    )
+    out = run / name
+    out.mkdir(parents=True, exist_ok=True)
+    adversary.save(out)
+    write_json(out / "config.json", config_to_dict(config))
+    window = max(1, min(500, len(losses) // 10))
+    kl = {"first": float(np.mean(losses[:window])), "last": float(np.mean(losses[-window:]))}
+    write_meta(
+        out, config.seed, method="battle-refit", source_step=config.snapshot, states=len(states)
+    )
+    return {
+        "run_folder": str(run),
+        "refit_folder": str(out),
+        "scenario": scenario.name,
+        "states": len(states),
+        "kl": kl,
+        "lr": lr,
+    }
+
+
+def load_refit_config(folder: Path) -> RefitConfig:
+    """The :class:`RefitConfig` a refit folder was written with."""
+    return config_from_dict(RefitConfig, read_json(folder / "config.json"), f"{folder}")

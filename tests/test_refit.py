@@ -1,0 +1,110 @@
+"""The finishing phase: ``battle refit RUN`` and ``battle eval RUN --refit`` on the tiny preset."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from battle.attacks.adversary import Adversary
+from battle.attacks.refit import RefitConfig, fit_adversary, load_refit_config, replay_states
+from battle.attacks.saved import load_attack
+from battle.attacks.threat import ThreatModel
+from battle.cli.main import main
+from battle.errors import BattleError
+from battle.utils.checkpoint import load_tensors
+from battle.victims import ModuleVictim
+
+
+class _Shifted(torch.nn.Module):
+    """An intention the adversary can match: the victim's action at ``s + shift``."""
+
+    def __init__(self, victim: ModuleVictim, shift: torch.Tensor) -> None:
+        super().__init__()
+        self.victim, self.shift = victim, shift
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        act = self.victim(obs + self.shift).clamp(-0.99, 0.99)
+        return torch.atanh(act), torch.full_like(act, -2.0)
+
+
+def _toy(seed: int) -> tuple[Adversary, ModuleVictim, torch.nn.Module, np.ndarray]:
+    torch.manual_seed(seed)
+    adversary = Adversary(3, ThreatModel(eps=0.5), torch.device("cpu"), (16, 16), 1e-2)
+    victim = ModuleVictim(torch.nn.Linear(3, 2), 3, 2, 0.1)
+    actor = _Shifted(victim, torch.tensor([0.3, -0.3, 0.2]))
+    states = np.random.default_rng(seed).normal(size=(64, 3)).astype(np.float32)
+    return adversary, victim, actor, states
+
+
+def test_fit_adversary_lowers_the_kl_and_is_deterministic() -> None:
+    runs = []
+    for _ in range(2):
+        adversary, victim, actor, states = _toy(0)
+        losses = fit_adversary(adversary, victim, actor, states, 200, 32, np.random.default_rng(1))
+        runs.append((losses, adversary.net.state_dict()))
+    losses, weights = runs[0]
+    assert len(losses) == 200 and np.mean(losses[-20:]) < 0.5 * np.mean(losses[:20])
+    assert losses == runs[1][0]
+    assert all(torch.equal(v, runs[1][1][k]) for k, v in weights.items())
+
+
+def test_refit_config_refuses_bad_values() -> None:
+    for bad in ({"steps": 0}, {"victim_std": -1.0}, {"batch": -1}, {"snapshot": -5}):
+        with pytest.raises(BattleError):
+            RefitConfig(**bad)  # type: ignore[arg-type]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run = tmp_path_factory.mktemp("refit") / "run"
+    args = ["attack", "--preset", "tiny", "--scenario", "opposite", "--task", "door-unlock"]
+    code = main([*args, "--device", "cpu", "--out", str(run), "--no-progress", "--json"])
+    assert code == 0
+    return run
+
+
+def test_refit_writes_an_adversary_that_battle_eval_loads(
+    tiny_run: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    capsys.readouterr()
+    code = main(["refit", str(tiny_run), "--steps", "30", "--no-progress", "--json"])
+    result = json.loads(capsys.readouterr().out)
+    folder = tiny_run / "refit"
+    assert code == 0 and result["refit_folder"] == str(folder)
+    assert result["states"] == len(replay_states(tiny_run)) > 0
+    assert load_refit_config(folder) == RefitConfig(steps=30)
+    assert json.loads((folder / "meta.json").read_text())["method"] == "battle-refit"
+    final = load_tensors(tiny_run / "checkpoint" / "adversary.safetensors")
+    refit = load_tensors(folder / "adversary.safetensors")
+    assert any(not torch.equal(v, final[k]) for k, v in refit.items())
+    _, _, adversary = load_attack(tiny_run, folder)
+    assert all(torch.equal(v, refit[k]) for k, v in adversary.net.state_dict().items())
+    code = main(["refit", str(tiny_run), "--steps", "30", "--name", "again", "--no-progress"])
+    again = load_tensors(tiny_run / "again" / "adversary.safetensors")
+    assert code == 0 and all(torch.equal(v, refit[k]) for k, v in again.items())
+    capsys.readouterr()
+    record_file = tiny_run.parent / "refit.record.json"
+    eval_args = ["eval", str(tiny_run), "--refit", "refit", "--episodes", "1", "--no-random"]
+    code = main([*eval_args, "--json", "--record", str(record_file)])
+    figures = json.loads(capsys.readouterr().out)["figures"]
+    assert code == 0 and figures["refit"]["folder"] == "refit" and figures["refit"]["steps"] == 30
+    assert json.loads(record_file.read_text())["refit"]["victim_std"] == 0.1
+    code = main([*eval_args])
+    assert code == 0 and "adversary: refit (refit, 30 steps" in capsys.readouterr().out
+
+
+def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cases = [
+        (["refit", str(tiny_run), "--intention", "target"], "no averaged intention"),
+        (["refit", str(tiny_run), "--name", "checkpoint"], "plain new name"),
+        (["refit", str(tiny_run), "--snapshot", "999999"], "no snapshot at step 999999"),
+        (["refit", str(tiny_run.parent / "missing")], "does not exist"),
+        (["refit"], "give the run folder"),
+        (["eval", str(tiny_run), "--refit", "nothing"], "is no refit folder"),
+        (["eval", str(tiny_run), "--refit", "refit", "--best"], "give one of"),
+    ]
+    for argv, message in cases:
+        assert main([*argv, "--no-progress"]) == 2
+        assert message in capsys.readouterr().err
