@@ -26,14 +26,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.numpy import load_file
 
 from battle.attacks.base import perturb
-from battle.attacks.bilevel import inner_update, intention_distribution, state_weights
 from battle.attacks.config import BattleConfig
+from battle.attacks.refit import fit_adversary, replay_states
 from battle.attacks.saved import average_intention, load_attack, load_intention, snapshot_folder
 from battle.utils.checkpoint import config_from_dict, read_json
-from battle.utils.runs import latest_checkpoint
 from battle.victims import ModuleVictim
 
 
@@ -84,16 +82,13 @@ def main() -> None:
         steps = average_intention(args.run, agent, args.target_average, args.snapshot)
         print(f"intention: the average of the snapshot actors of steps {steps}")
     config = config_from_dict(BattleConfig, read_json(args.run / "config.json"))
-    dims = [int(d) for d in args.loss_dims.split(",")] if args.loss_dims else None
+    dims = tuple(int(d) for d in args.loss_dims.split(",")) if args.loss_dims else None
     loss_victim = victim
     if args.victim_std > 0:
         loss_victim = ModuleVictim(victim, victim.obs_dim, victim.act_dim, args.victim_std)
     for group in adversary.opt.param_groups:
         group["lr"] = config.adversary_lr
-    ckpt = latest_checkpoint(args.run)
-    assert ckpt is not None
-    states = load_file(str(ckpt / "replay.safetensors"))["obs"]
-    states = states[np.abs(states).sum(1) > 0]  # the filled slots
+    states = replay_states(args.run)
 
     def attacked(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
@@ -110,13 +105,8 @@ def main() -> None:
         if args.dagger:
             _, visited = rollouts(scenario, attacked, args.episodes, args.seed + 100 * (r + 1))
             states = np.concatenate([states, visited])
-        losses = []
-        for _ in range(args.steps):
-            idx = rng.integers(0, len(states), size=config.adversary_batch)
-            obs = torch.as_tensor(states[idx])
-            target = intention_distribution(agent.actor, obs)
-            weights = state_weights(None, obs)
-            losses.append(inner_update(adversary, loss_victim, target, weights, obs, dims))
+        steps, batch = args.steps, config.adversary_batch
+        losses = fit_adversary(adversary, loss_victim, agent.actor, states, steps, batch, rng, dims)
         label = f"refit round {r + 1} ({len(states)} states, KL {np.mean(losses[-500:]):.2f}):"
         print(f"{label:26s}", rollouts(scenario, attacked, args.episodes, args.seed)[0])
 
