@@ -99,6 +99,7 @@ def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture
     cases = [
         (["refit", str(tiny_run), "--intention", "target"], "no averaged intention"),
         (["refit", str(tiny_run), "--name", "checkpoint"], "plain new name"),
+        (["refit", str(tiny_run), "--name", ".."], "plain new name"),
         (["refit", str(tiny_run), "--snapshot", "999999"], "no snapshot at step 999999"),
         (["refit", str(tiny_run.parent / "missing")], "does not exist"),
         (["refit"], "give the run folder"),

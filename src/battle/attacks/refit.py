@@ -115,7 +115,7 @@ def refit(
     """Refit ``run``'s adversary (see the module docstring) and write it to ``run/name``."""
     from battle.attacks.battle import TARGET_ACTOR
 
-    if not name or "/" in name or name in ("checkpoint", "snapshots"):
+    if not name or "/" in name or name in (".", "..", "checkpoint", "snapshots"):
         raise BattleError(f"refit folder must be a plain new name inside the run, got {name!r}")
     snapshot = snapshot_folder(run, config.snapshot) if config.snapshot else None
     scenario, victim, adversary = load_attack(run, snapshot)

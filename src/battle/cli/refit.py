@@ -10,6 +10,7 @@ from typing import Any
 from battle.attacks.refit import REFIT_FOLDER, RefitConfig, refit
 from battle.cli.args import collect
 from battle.errors import BattleError
+from battle.utils.checkpoint import config_to_dict
 from battle.utils.seeding import seed_everything
 
 
@@ -39,4 +40,4 @@ def run_refit(ns: argparse.Namespace, argv: list[str]) -> tuple[dict[str, Any], 
         f"wrote {result['refit_folder']}; evaluate it with "
         f"`battle eval {args.run} --refit {args.name}`"
     )
-    return {**result, "config": config.__dict__}, text
+    return {**result, "config": config_to_dict(config)}, text
