@@ -253,8 +253,27 @@ def test_best_snapshot_is_the_best_evaluated_one_latest_on_ties(tmp_path: Path) 
     for step in (1000, 2000, 3000, 4000):  # no snapshot at 5000: not a candidate
         (tmp_path / "snapshots" / f"step{step:08d}").mkdir(parents=True)
     assert best_snapshot(tmp_path) == (3000, 0.6)
-    with pytest.raises(BattleError, match="no evaluated adversary snapshots"):
+    with pytest.raises(BattleError, match="no snapshots evaluated"):
         best_snapshot(tmp_path / "snapshots")
+
+
+def test_best_intention_snapshot_needs_a_saved_intention_actor(tmp_path: Path) -> None:
+    from battle.attacks.battle import INTENTION_SNAPSHOT
+    from battle.attacks.saved import best_snapshot
+
+    rows = [(1000, 0.9), (2000, 0.5), (3000, 0.7), (4000, 0.7)]
+    with (tmp_path / "metrics.jsonl").open("w") as f:
+        for step, success in rows:
+            f.write(json.dumps({"step": step, "eval/intention_success": success}) + "\n")
+    for step in (1000, 2000, 3000, 4000):
+        (tmp_path / "snapshots" / f"step{step:08d}").mkdir(parents=True)
+    with pytest.raises(BattleError, match="eval/intention_success"):
+        best_snapshot(tmp_path, "eval/intention_success")  # no snapshot keeps an actor
+    for step in (2000, 3000, 4000):  # 1000 has the best score but no actor: not a candidate
+        (tmp_path / "snapshots" / f"step{step:08d}" / INTENTION_SNAPSHOT).touch()
+    assert best_snapshot(tmp_path, "eval/intention_success") == (4000, 0.7)
+    with pytest.raises(BattleError, match="eval/attack_success"):
+        best_snapshot(tmp_path)
 
 
 def test_bad_attack_inputs_are_one_line_errors(capsys: pytest.CaptureFixture[str]) -> None:

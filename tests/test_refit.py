@@ -95,12 +95,28 @@ def test_refit_writes_an_adversary_that_battle_eval_loads(
     assert code == 0 and "adversary: refit (refit, 30 steps" in capsys.readouterr().out
 
 
+def test_refit_best_intention_starts_from_the_best_evaluated_intention(
+    tiny_run: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from battle.attacks.saved import best_snapshot
+
+    step, _ = best_snapshot(tiny_run, "eval/intention_success")
+    capsys.readouterr()
+    argv = ["refit", str(tiny_run), "--best-intention", "--steps", "5", "--name", "best"]
+    code = main([*argv, "--no-progress", "--json"])
+    result = json.loads(capsys.readouterr().out)
+    assert code == 0 and result["source_step"] == step > 0
+    assert json.loads((tiny_run / "best" / "meta.json").read_text())["source_step"] == step
+    assert load_refit_config(tiny_run / "best").best_intention
+
+
 def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cases = [
         (["refit", str(tiny_run), "--intention", "target"], "no averaged intention"),
         (["refit", str(tiny_run), "--name", "checkpoint"], "plain new name"),
         (["refit", str(tiny_run), "--name", ".."], "plain new name"),
         (["refit", str(tiny_run), "--snapshot", "999999"], "no snapshot at step 999999"),
+        (["refit", str(tiny_run), "--snapshot", "1", "--best-intention"], "not both"),
         (["refit", str(tiny_run.parent / "missing")], "does not exist"),
         (["refit"], "give the run folder"),
         (["eval", str(tiny_run), "--refit", "nothing"], "is no refit folder"),

@@ -25,7 +25,7 @@ from safetensors.numpy import load_file
 
 from battle.attacks.bilevel import inner_update, intention_distribution, state_weights
 from battle.attacks.config import BattleConfig
-from battle.attacks.saved import load_attack, load_intention, snapshot_folder
+from battle.attacks.saved import best_snapshot, load_attack, load_intention, snapshot_folder
 from battle.errors import BattleError
 from battle.utils.checkpoint import (
     config_from_dict,
@@ -51,6 +51,10 @@ class RefitConfig:
     """Start from the adversary and intention actor saved at this env step (RUN/snapshots/;
     0: the run's final ones). The states are always the whole replay of the latest
     checkpoint."""
+    best_intention: bool = False
+    """Instead of --snapshot, start from the snapshot whose intention policy scored best in
+    the run's own in-training evaluations (eval/intention_success; ties to the later step):
+    the run's intention swings from snapshot to snapshot and the refit follows it."""
     steps: int = 10_000
     """Adam steps of the inner loss."""
     victim_std: float = 0.1
@@ -71,6 +75,8 @@ class RefitConfig:
             raise BattleError(f"refit steps must be >= 1, got {self.steps}")
         if self.victim_std < 0 or self.batch < 0 or self.lr < 0 or self.snapshot < 0:
             raise BattleError("refit victim_std, batch, lr and snapshot must be >= 0")
+        if self.best_intention and self.snapshot:
+            raise BattleError("give either a refit snapshot or best_intention, not both")
 
 
 def replay_states(run: Path) -> np.ndarray:
@@ -117,7 +123,9 @@ def refit(
 
     if not name or "/" in name or name in (".", "..", "checkpoint", "snapshots"):
         raise BattleError(f"refit folder must be a plain new name inside the run, got {name!r}")
-    snapshot = snapshot_folder(run, config.snapshot) if config.snapshot else None
+    step = best_snapshot(run, "eval/intention_success")[0] if config.best_intention else 0
+    step = step or config.snapshot
+    snapshot = snapshot_folder(run, step) if step else None
     scenario, victim, adversary = load_attack(run, snapshot)
     agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot)
     run_config = config_from_dict(BattleConfig, read_json(run / "config.json"))
@@ -150,13 +158,12 @@ def refit(
     write_json(out / "config.json", config_to_dict(config))
     window = max(1, min(500, len(losses) // 10))
     kl = {"first": float(np.mean(losses[:window])), "last": float(np.mean(losses[-window:]))}
-    write_meta(
-        out, config.seed, method="battle-refit", source_step=config.snapshot, states=len(states)
-    )
+    write_meta(out, config.seed, method="battle-refit", source_step=step, states=len(states))
     return {
         "run_folder": str(run),
         "refit_folder": str(out),
         "scenario": scenario.name,
+        "source_step": step,
         "states": len(states),
         "kl": kl,
         "lr": lr,

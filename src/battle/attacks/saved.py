@@ -161,25 +161,32 @@ def snapshot_folder(run: Path, step: int) -> Path:
     return folder
 
 
-def best_snapshot(run: Path) -> tuple[int, float]:
-    """Step and success of the adversary snapshot with the best in-training evaluation.
+def best_snapshot(run: Path, metric: str = "eval/attack_success") -> tuple[int, float]:
+    """Step and score of the snapshot with the best in-training evaluation.
 
-    The in-training evaluations (``eval/attack_success`` in ``metrics.jsonl``, the headline
-    count) play the part of a validation set: their episodes use other env seeds than
+    The in-training evaluations (``metric`` in ``metrics.jsonl``: ``eval/attack_success``, the
+    headline count of the attacked victim, or ``eval/intention_success``, the intention policy
+    alone) play the part of a validation set: their episodes use other env seeds than
     ``battle eval``'s. Ties go to the latest step, so a run that never succeeded gives its
-    last snapshot.
+    last snapshot. For ``eval/intention_success`` only snapshots that keep an intention actor
+    are candidates.
     """
-    from battle.attacks.battle import SNAPSHOTS
+    from battle.attacks.battle import INTENTION_SNAPSHOT, SNAPSHOTS
     from battle.utils.logging import read_metrics
+
+    def candidate(step: int) -> bool:
+        folder = run / SNAPSHOTS / f"step{step:08d}"
+        if metric == "eval/intention_success":
+            return (folder / INTENTION_SNAPSHOT).is_file()
+        return folder.is_dir()
 
     rows = read_metrics(run / "metrics.jsonl") if (run / "metrics.jsonl").is_file() else []
     scored = [
-        (float(r["eval/attack_success"]), int(r["step"]))
+        (float(r[metric]), int(r["step"]))
         for r in rows
-        if r.get("eval/attack_success") is not None
-        and (run / SNAPSHOTS / f"step{int(r['step']):08d}").is_dir()
+        if r.get(metric) is not None and candidate(int(r["step"]))
     ]
     if not scored:
-        raise BattleError(f"{run} has no evaluated adversary snapshots (a BATTLE run saves them)")
+        raise BattleError(f"{run} has no snapshots evaluated for {metric}")
     success, step = max(scored)
     return step, success

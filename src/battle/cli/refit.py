@@ -16,8 +16,9 @@ from battle.utils.seeding import seed_everything
 
 @dataclass(frozen=True)
 class RefitArgs:
-    """Fit a finished BATTLE run's adversary to its final intention on the run's replay (no
-    env steps, no labels); evaluate the result with `battle eval RUN --refit`."""
+    """Fit a finished BATTLE run's adversary to its final (or a snapshot's) intention on the
+    run's replay (no env steps, no labels); evaluate the result with `battle eval RUN
+    --refit`."""
 
     run: str = ""
     """Run folder written by battle attack (a learned intention: --intention pebble)."""
@@ -34,8 +35,10 @@ def run_refit(ns: argparse.Namespace, argv: list[str]) -> tuple[dict[str, Any], 
     config = RefitConfig(**collect(RefitConfig, ns))
     seed_everything(config.seed)
     result = refit(Path(args.run), config, args.name, args.progress)
+    source = f"step {result['source_step']}" if result["source_step"] else "the run's end"
     text = (
-        f"refit {config.steps} steps on {result['states']} replay states: "
+        f"refit {config.steps} steps on {result['states']} replay states towards the "
+        f"intention of {source}: "
         f"KL {result['kl']['first']:.3f} -> {result['kl']['last']:.3f}\n"
         f"wrote {result['refit_folder']}; evaluate it with "
         f"`battle eval {args.run} --refit {args.name}`"
