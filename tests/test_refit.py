@@ -51,7 +51,9 @@ def test_fit_adversary_lowers_the_kl_and_is_deterministic() -> None:
 
 
 def test_refit_config_refuses_bad_values() -> None:
-    for bad in ({"steps": 0}, {"victim_std": -1.0}, {"batch": -1}, {"snapshot": -5}):
+    bad_values = [{"steps": 0}, {"victim_std": -1.0}, {"batch": -1}, {"snapshot": -5}]
+    bad_values += [{"select": "best"}, {"select_episodes": 0}, {"select_from": -1}]
+    for bad in bad_values:
         with pytest.raises(BattleError):
             RefitConfig(**bad)  # type: ignore[arg-type]
 
@@ -95,19 +97,44 @@ def test_refit_writes_an_adversary_that_battle_eval_loads(
     assert code == 0 and "adversary: refit (refit, 30 steps" in capsys.readouterr().out
 
 
-def test_refit_best_intention_starts_from_the_best_evaluated_intention(
+def test_refit_select_starts_from_the_best_scored_intention(
     tiny_run: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    from battle.attacks.refit import best_validated, validate_intentions
     from battle.attacks.saved import best_snapshot
 
     step, _ = best_snapshot(tiny_run, "eval/intention_success")
     capsys.readouterr()
-    argv = ["refit", str(tiny_run), "--best-intention", "--steps", "5", "--name", "best"]
+    argv = ["refit", str(tiny_run), "--select", "training", "--steps", "5", "--name", "best"]
     code = main([*argv, "--no-progress", "--json"])
     result = json.loads(capsys.readouterr().out)
-    assert code == 0 and result["source_step"] == step > 0
+    assert code == 0 and result["source_step"] == step > 0 and result["validation"] == []
     assert json.loads((tiny_run / "best" / "meta.json").read_text())["source_step"] == step
-    assert load_refit_config(tiny_run / "best").best_intention
+    assert load_refit_config(tiny_run / "best").select == "training"
+
+    rows = validate_intentions(tiny_run, 0, 2, 7)
+    assert [r["step"] for r in rows] == sorted(r["step"] for r in rows) and len(rows) >= 1
+    assert all(0.0 <= r["success_last"] <= r["success_any"] <= 1.0 for r in rows)
+    assert rows == validate_intentions(tiny_run, 0, 2, 7)  # deterministic rollouts
+    argv = ["refit", str(tiny_run), "--select", "validation", "--select-episodes", "2"]
+    code = main([*argv, "--select-seed", "7", "--steps", "5", "--name", "val", "--json"])
+    result = json.loads(capsys.readouterr().out)
+    assert code == 0 and result["validation"] == rows
+    assert result["source_step"] == best_validated(rows)
+    saved = json.loads((tiny_run / "val" / "selection.json").read_text())
+    assert saved == {"picked": best_validated(rows), "validation": rows}
+
+
+def test_best_validated_takes_the_most_successes_latest_on_ties() -> None:
+    from battle.attacks.refit import best_validated
+
+    rows = [
+        {"step": 1000, "success_last": 0.5, "success_any": 1.0},
+        {"step": 2000, "success_last": 0.8, "success_any": 0.8},
+        {"step": 3000, "success_last": 0.8, "success_any": 0.9},
+        {"step": 4000, "success_last": 0.1, "success_any": 0.1},
+    ]
+    assert best_validated(rows) == 3000
 
 
 def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -116,7 +143,11 @@ def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture
         (["refit", str(tiny_run), "--name", "checkpoint"], "plain new name"),
         (["refit", str(tiny_run), "--name", ".."], "plain new name"),
         (["refit", str(tiny_run), "--snapshot", "999999"], "no snapshot at step 999999"),
-        (["refit", str(tiny_run), "--snapshot", "1", "--best-intention"], "not both"),
+        (["refit", str(tiny_run), "--snapshot", "1", "--select", "training"], "not both"),
+        (
+            ["refit", str(tiny_run), "--select", "validation", "--select-from", "99999999"],
+            "keeps no snapshot intention",
+        ),
         (["refit", str(tiny_run.parent / "missing")], "does not exist"),
         (["refit"], "give the run folder"),
         (["eval", str(tiny_run), "--refit", "nothing"], "is no refit folder"),

@@ -11,11 +11,19 @@ replay, the intention and the adversary are the run's own. By default the loss s
 victim as the deterministic policy it is when evaluated (action-space KL,
 ``BattleConfig.victim_std``). The result is an adversary folder inside the run (``RUN/refit/``
 by default, with ``config.json`` and ``meta.json``), evaluated by ``battle eval RUN --refit``.
+
+Which intention to keep fixed matters most: a run's intention swings between snapshots
+(faucet-close: 17% to 93% of validation episodes within its last 60k steps) and the refit
+follows it. ``RefitConfig.select`` picks the snapshot whose intention scores best, on the
+run's own in-training evaluations (``training``) or on fresh validation episodes
+(``validation``, :func:`validate_intentions`; written to ``selection.json``); with
+validation the refit costs env episodes, though still no label.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal
 
@@ -51,10 +59,20 @@ class RefitConfig:
     """Start from the adversary and intention actor saved at this env step (RUN/snapshots/;
     0: the run's final ones). The states are always the whole replay of the latest
     checkpoint."""
-    best_intention: bool = False
-    """Instead of --snapshot, start from the snapshot whose intention policy scored best in
-    the run's own in-training evaluations (eval/intention_success; ties to the later step):
-    the run's intention swings from snapshot to snapshot and the refit follows it."""
+    select: Literal["none", "training", "validation"] = "none"
+    """Instead of --snapshot, start from the snapshot whose intention policy scores best
+    (the intention swings from snapshot to snapshot and the refit follows it): training =
+    best eval/intention_success of the run's own in-training evaluations (free, but few
+    episodes: noisy); validation = each snapshot's intention from --select-from on rolled out
+    alone for --select-episodes episodes (first reset --select-seed), most last-step
+    successes; costs those env episodes and reads the env's success flag. Ties go to the
+    later step."""
+    select_from: int = 0
+    """First env step whose snapshot --select validation considers (0: every snapshot)."""
+    select_episodes: int = 30
+    """Validation episodes per snapshot intention (--select validation)."""
+    select_seed: int = 3000
+    """Env seed of the first validation episode; keep it apart from the test seeds."""
     steps: int = 10_000
     """Adam steps of the inner loss."""
     victim_std: float = 0.1
@@ -75,8 +93,14 @@ class RefitConfig:
             raise BattleError(f"refit steps must be >= 1, got {self.steps}")
         if self.victim_std < 0 or self.batch < 0 or self.lr < 0 or self.snapshot < 0:
             raise BattleError("refit victim_std, batch, lr and snapshot must be >= 0")
-        if self.best_intention and self.snapshot:
-            raise BattleError("give either a refit snapshot or best_intention, not both")
+        if self.select not in ("none", "training", "validation"):
+            raise BattleError(
+                f"refit select must be none, training or validation, got {self.select!r}"
+            )
+        if self.select != "none" and self.snapshot:
+            raise BattleError("give either a refit snapshot or --select, not both")
+        if self.select_episodes < 1 or self.select_from < 0:
+            raise BattleError("refit select_episodes must be >= 1 and select_from >= 0")
 
 
 def replay_states(run: Path) -> np.ndarray:
@@ -88,6 +112,38 @@ def replay_states(run: Path) -> np.ndarray:
     if path is None or not path.is_file():
         raise BattleError(f"{run} has no checkpoint with a replay (a BATTLE run writes one)")
     return np.ascontiguousarray(load_file(str(path))["obs"], dtype=np.float32)
+
+
+def validate_intentions(
+    run: Path, first: int, episodes: int, seed: int, show_progress: bool = False
+) -> list[dict[str, Any]]:
+    """Success of every snapshot intention of ``run`` from step ``first`` on, rolled out alone
+    (deterministic) for ``episodes`` episodes whose first reset uses ``seed``: one
+    ``{"step", "success_last", "success_any"}`` row per snapshot that keeps an actor."""
+    from battle.attacks.battle import INTENTION_SNAPSHOT, SNAPSHOTS
+    from battle.evaluation.evaluate import evaluate_policy
+
+    scenario, victim, _ = load_attack(run)
+    steps = sorted(int(p.name.removeprefix("step")) for p in (run / SNAPSHOTS).glob("step*"))
+    steps = [
+        s for s in steps if s >= first and (snapshot_folder(run, s) / INTENTION_SNAPSHOT).is_file()
+    ]
+    if not steps:
+        raise BattleError(f"{run} keeps no snapshot intention from step {first} on")
+    rows = []
+    for step in steps:
+        agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot_folder(run, step))
+        act = partial(agent.act, deterministic=True)
+        result = evaluate_policy(scenario, act, episodes, seed, show_progress, f"intention {step}")
+        rows.append(
+            {"step": step, "success_last": result.success_last, "success_any": result.success_any}
+        )
+    return rows
+
+
+def best_validated(rows: list[dict[str, Any]]) -> int:
+    """The step of the row with the most last-step successes, ties to the later step."""
+    return int(max(rows, key=lambda r: (r["success_last"], r["step"]))["step"])
 
 
 def fit_adversary(
@@ -123,8 +179,15 @@ def refit(
 
     if not name or "/" in name or name in (".", "..", "checkpoint", "snapshots"):
         raise BattleError(f"refit folder must be a plain new name inside the run, got {name!r}")
-    step = best_snapshot(run, "eval/intention_success")[0] if config.best_intention else 0
-    step = step or config.snapshot
+    validation: list[dict[str, Any]] = []
+    step = config.snapshot
+    if config.select == "training":
+        step = best_snapshot(run, "eval/intention_success")[0]
+    elif config.select == "validation":
+        validation = validate_intentions(
+            run, config.select_from, config.select_episodes, config.select_seed, show_progress
+        )
+        step = best_validated(validation)
     snapshot = snapshot_folder(run, step) if step else None
     scenario, victim, adversary = load_attack(run, snapshot)
     agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot)
@@ -156,6 +219,8 @@ def refit(
     out.mkdir(parents=True, exist_ok=True)
     adversary.save(out)
     write_json(out / "config.json", config_to_dict(config))
+    if validation:
+        write_json(out / "selection.json", {"picked": step, "validation": validation})
     window = max(1, min(500, len(losses) // 10))
     kl = {"first": float(np.mean(losses[:window])), "last": float(np.mean(losses[-window:]))}
     write_meta(out, config.seed, method="battle-refit", source_step=step, states=len(states))
@@ -164,6 +229,7 @@ def refit(
         "refit_folder": str(out),
         "scenario": scenario.name,
         "source_step": step,
+        "validation": validation,
         "states": len(states),
         "kl": kl,
         "lr": lr,
