@@ -1,6 +1,7 @@
 """Table of the fresh-episode tests of runs ``benchmarks/battle/PREFIX-seedS``.
 
-    .venv/bin/python benchmarks/battle/summarise_evals.py PREFIX [--average N | --refit] [SEED ...]
+    .venv/bin/python benchmarks/battle/summarise_evals.py PREFIX [--average N | --refit | --tag T]
+        [SEED ...]
 
 Reads what ``eval_faucet_close_demo150k.sh`` writes (``eval30-final.json``,
 ``eval30-best.json``, ``eval100-final.json``; a missing one is shown as "-") and prints a
@@ -9,7 +10,9 @@ of the best in-training snapshot on the 30, the clean victim and the random atta
 the mean over seeds. Default seeds 1 2 3. With ``--average N``: the final adversary beside
 the adversary averaged over the last N steps' snapshots (``eval30-avgN.json``,
 ``eval100-avgN.json``) on the same episodes; with ``--refit``, beside the adversary of
-``battle refit`` (``eval30-refit.json``, ``eval100-refit.json``).
+``battle refit`` (``eval30-refit.json``, ``eval100-refit.json``); with ``--tag T``, beside
+the adversary whose tests are ``eval30-T.json`` and ``eval100-T.json`` (``refit_selected.sh``
+writes ``refit-sel``).
 """
 
 from __future__ import annotations
@@ -96,6 +99,8 @@ if __name__ == "__main__":
         main_average(
             sys.argv[1], f"avg{rest[1]}", f"averaged ({rest[1]})", rest[2:] or ["1", "2", "3"]
         )
+    elif rest[:1] == ["--tag"]:
+        main_average(sys.argv[1], rest[1], rest[1], rest[2:] or ["1", "2", "3"])
     elif rest[:1] == ["--refit"]:
         main_average(sys.argv[1], "refit", "refit", rest[1:] or ["1", "2", "3"])
     else:
