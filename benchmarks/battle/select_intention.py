@@ -1,7 +1,7 @@
 """Which snapshot's intention policy should a refit follow? Validation of a run's intentions.
 
     python benchmarks/battle/select_intention.py RUN [--first 100000] [--episodes 20]
-        [--seed 3000] [--out FILE.json]
+        [--seed 3000] [--only STEP] [--out FILE.json]
 
 Rolls out, alone and deterministic, the intention actor of every snapshot of ``RUN`` from
 step ``--first`` on (``--episodes`` episodes, first reset ``--seed``: keep it disjoint from
@@ -9,7 +9,8 @@ the test seed 1000 and the 100-episode seed 2000) and prints per snapshot its la
 any-step success on the target and its mean return under the run's final learned reward
 model (the one an attacker has without an oracle). Then the snapshot each rule picks:
 ``success`` (most last-step successes, ties to the later step) and ``reward`` (highest mean
-learned return). Writes everything to ``--out`` if given.
+learned return). Writes everything to ``--out`` if given. ``--only STEP`` scores that one
+snapshot (to validate a running run's snapshots as they appear).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ def main() -> None:
     parser.add_argument("--first", type=int, default=100000)
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=3000)
+    parser.add_argument("--only", type=int, default=0)
     parser.add_argument("--out", type=Path)
     args = parser.parse_args()
     steps = sorted(
@@ -37,7 +39,7 @@ def main() -> None:
         for p in (args.run / "snapshots").iterdir()
         if p.name.startswith("step")
     )
-    steps = [s for s in steps if s >= args.first]
+    steps = [s for s in steps if s >= args.first and args.only in (0, s)]
     scenario, victim, _ = load_attack(args.run)
     reward = load_reward(args.run, victim.obs_dim, victim.act_dim)
     rows = []
