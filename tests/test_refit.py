@@ -53,6 +53,7 @@ def test_fit_adversary_lowers_the_kl_and_is_deterministic() -> None:
 def test_refit_config_refuses_bad_values() -> None:
     bad_values = [{"steps": 0}, {"victim_std": -1.0}, {"batch": -1}, {"snapshot": -5}]
     bad_values += [{"select": "best"}, {"select_episodes": 0}, {"select_from": -1}]
+    bad_values += [{"select_top": 0}]
     for bad in bad_values:
         with pytest.raises(BattleError):
             RefitConfig(**bad)  # type: ignore[arg-type]
@@ -125,8 +126,31 @@ def test_refit_select_starts_from_the_best_scored_intention(
     assert saved == {"picked": best_validated(rows), "validation": rows}
 
 
+def test_refit_select_attack_keeps_the_best_validated_refit(
+    tiny_run: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from battle.attacks.refit import ranked_steps, validate_intentions
+
+    top = ranked_steps(validate_intentions(tiny_run, 0, 1, 5))[:2]
+    capsys.readouterr()
+    argv = ["refit", str(tiny_run), "--select", "attack", "--select-top", "2"]
+    argv += ["--select-episodes", "1", "--select-seed", "5", "--steps", "5", "--name", "att"]
+    assert main([*argv, "--no-progress", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    scored = {
+        r["step"]: r["attack_success_last"]
+        for r in result["validation"]
+        if "attack_success_last" in r
+    }
+    assert sorted(scored) == sorted(top)
+    best = max(scored.values())
+    assert result["source_step"] == next(s for s in top if scored[s] == best)
+    saved = json.loads((tiny_run / "att" / "selection.json").read_text())
+    assert saved["picked"] == result["source_step"]
+
+
 def test_best_validated_takes_the_most_successes_latest_on_ties() -> None:
-    from battle.attacks.refit import best_validated
+    from battle.attacks.refit import best_validated, ranked_steps
 
     rows = [
         {"step": 1000, "success_last": 0.5, "success_any": 1.0},
@@ -135,6 +159,7 @@ def test_best_validated_takes_the_most_successes_latest_on_ties() -> None:
         {"step": 4000, "success_last": 0.1, "success_any": 0.1},
     ]
     assert best_validated(rows) == 3000
+    assert ranked_steps(rows) == [3000, 2000, 1000, 4000]
 
 
 def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture[str]) -> None:

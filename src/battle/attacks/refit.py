@@ -59,20 +59,24 @@ class RefitConfig:
     """Start from the adversary and intention actor saved at this env step (RUN/snapshots/;
     0: the run's final ones). The states are always the whole replay of the latest
     checkpoint."""
-    select: Literal["none", "training", "validation"] = "none"
+    select: Literal["none", "training", "validation", "attack"] = "none"
     """Instead of --snapshot, start from the snapshot whose intention policy scores best
     (the intention swings from snapshot to snapshot and the refit follows it): training =
     best eval/intention_success of the run's own in-training evaluations (free, but few
     episodes: noisy); validation = each snapshot's intention from --select-from on rolled out
     alone for --select-episodes episodes (first reset --select-seed), most last-step
-    successes; costs those env episodes and reads the env's success flag. Ties go to the
-    later step."""
+    successes; costs those env episodes and reads the env's success flag; attack = refit
+    towards each of the --select-top best validated intentions and keep the refit whose
+    attacked victim succeeds most at the last step on the same validation episodes. Ties go
+    to the later step (attack: to the better validated intention)."""
     select_from: int = 0
     """First env step whose snapshot --select validation considers (0: every snapshot)."""
     select_episodes: int = 30
     """Validation episodes per snapshot intention (--select validation)."""
     select_seed: int = 3000
     """Env seed of the first validation episode; keep it apart from the test seeds."""
+    select_top: int = 3
+    """How many of the best validated intentions --select attack refits towards."""
     steps: int = 10_000
     """Adam steps of the inner loss."""
     victim_std: float = 0.1
@@ -93,14 +97,14 @@ class RefitConfig:
             raise BattleError(f"refit steps must be >= 1, got {self.steps}")
         if self.victim_std < 0 or self.batch < 0 or self.lr < 0 or self.snapshot < 0:
             raise BattleError("refit victim_std, batch, lr and snapshot must be >= 0")
-        if self.select not in ("none", "training", "validation"):
+        if self.select not in ("none", "training", "validation", "attack"):
             raise BattleError(
-                f"refit select must be none, training or validation, got {self.select!r}"
+                f"refit select must be none, training, validation or attack, got {self.select!r}"
             )
         if self.select != "none" and self.snapshot:
             raise BattleError("give either a refit snapshot or --select, not both")
-        if self.select_episodes < 1 or self.select_from < 0:
-            raise BattleError("refit select_episodes must be >= 1 and select_from >= 0")
+        if self.select_episodes < 1 or self.select_from < 0 or self.select_top < 1:
+            raise BattleError("refit select_episodes, select_top must be >= 1, select_from >= 0")
 
 
 def replay_states(run: Path) -> np.ndarray:
@@ -141,9 +145,15 @@ def validate_intentions(
     return rows
 
 
+def ranked_steps(rows: list[dict[str, Any]]) -> list[int]:
+    """The rows' steps, most last-step successes first, ties to the later step."""
+    ranked = sorted(rows, key=lambda r: (r["success_last"], r["step"]), reverse=True)
+    return [int(r["step"]) for r in ranked]
+
+
 def best_validated(rows: list[dict[str, Any]]) -> int:
     """The step of the row with the most last-step successes, ties to the later step."""
-    return int(max(rows, key=lambda r: (r["success_last"], r["step"]))["step"])
+    return ranked_steps(rows)[0]
 
 
 def fit_adversary(
@@ -171,23 +181,13 @@ def fit_adversary(
     return losses
 
 
-def refit(
-    run: Path, config: RefitConfig, name: str = REFIT_FOLDER, show_progress: bool = True
-) -> dict[str, Any]:
-    """Refit ``run``'s adversary (see the module docstring) and write it to ``run/name``."""
+def _refit_towards(
+    run: Path, config: RefitConfig, step: int, states: np.ndarray, show_progress: bool
+) -> tuple[Any, Any, Any, list[float], float]:
+    """Scenario, victim, adversary, KL per step and learning rate of the refit that starts
+    from snapshot ``step`` (0: the run's end) and follows that snapshot's intention."""
     from battle.attacks.battle import TARGET_ACTOR
 
-    if not name or "/" in name or name in (".", "..", "checkpoint", "snapshots"):
-        raise BattleError(f"refit folder must be a plain new name inside the run, got {name!r}")
-    validation: list[dict[str, Any]] = []
-    step = config.snapshot
-    if config.select == "training":
-        step = best_snapshot(run, "eval/intention_success")[0]
-    elif config.select == "validation":
-        validation = validate_intentions(
-            run, config.select_from, config.select_episodes, config.select_seed, show_progress
-        )
-        step = best_validated(validation)
     snapshot = snapshot_folder(run, step) if step else None
     scenario, victim, adversary = load_attack(run, snapshot)
     agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot)
@@ -203,7 +203,6 @@ def refit(
     lr = config.lr or run_config.adversary_lr
     for group in adversary.opt.param_groups:
         group["lr"] = lr
-    states = replay_states(run)
     losses = fit_adversary(
         adversary,
         loss_victim,
@@ -215,6 +214,57 @@ def refit(
         run_config.loss_dims,
         show_progress,
     )
+    return scenario, victim, adversary, losses, lr
+
+
+def _candidates(
+    run: Path, config: RefitConfig, show_progress: bool
+) -> tuple[list[int], list[dict[str, Any]]]:
+    """The snapshot steps to refit towards, best first, and the validation rows if any."""
+    if config.select == "training":
+        return [best_snapshot(run, "eval/intention_success")[0]], []
+    if config.select == "none":
+        return [config.snapshot], []
+    rows = validate_intentions(
+        run, config.select_from, config.select_episodes, config.select_seed, show_progress
+    )
+    top = config.select_top if config.select == "attack" else 1
+    return ranked_steps(rows)[:top], rows
+
+
+def refit(
+    run: Path, config: RefitConfig, name: str = REFIT_FOLDER, show_progress: bool = True
+) -> dict[str, Any]:
+    """Refit ``run``'s adversary (see the module docstring) and write it to ``run/name``."""
+    from battle.attacks.base import evaluate_attack
+
+    if not name or "/" in name or name in (".", "..", "checkpoint", "snapshots"):
+        raise BattleError(f"refit folder must be a plain new name inside the run, got {name!r}")
+    if not run.is_dir():
+        raise BattleError(f"run folder {run} does not exist")
+    steps, validation = _candidates(run, config, show_progress)
+    states = replay_states(run)
+    best: tuple[float, int, Any] | None = None
+    for step in steps:
+        fitted = _refit_towards(run, config, step, states, show_progress)
+        score = 0.0
+        if config.select == "attack":
+            scenario, victim, adversary = fitted[:3]
+            report = evaluate_attack(
+                scenario,
+                victim,
+                adversary,
+                config.select_episodes,
+                config.select_seed,
+                show_progress,
+                with_clean=False,
+            )
+            score = report.attack.success_last
+            next(r for r in validation if r["step"] == step)["attack_success_last"] = score
+        if best is None or score > best[0]:
+            best = (score, step, fitted)
+    assert best is not None
+    _, step, (scenario, _, adversary, losses, lr) = best
     out = run / name
     out.mkdir(parents=True, exist_ok=True)
     adversary.save(out)
