@@ -16,8 +16,9 @@ Which intention to keep fixed matters most: a run's intention swings between sna
 (faucet-close: 17% to 93% of validation episodes within its last 60k steps) and the refit
 follows it. ``RefitConfig.select`` picks the snapshot whose intention scores best, on the
 run's own in-training evaluations (``training``) or on fresh validation episodes
-(``validation``, :func:`validate_intentions`; written to ``selection.json``); with
-validation the refit costs env episodes, though still no label.
+(``validation``, :func:`validate_intentions`; written to ``selection.json``), or refits
+towards the few best validated ones and keeps the refit whose attack validates best
+(``attack``); with validation the refit costs env episodes, though still no label.
 """
 
 from __future__ import annotations
@@ -70,9 +71,9 @@ class RefitConfig:
     attacked victim succeeds most at the last step on the same validation episodes. Ties go
     to the later step (attack: to the better validated intention)."""
     select_from: int = 0
-    """First env step whose snapshot --select validation considers (0: every snapshot)."""
+    """First env step whose snapshot --select validation/attack considers (0: every one)."""
     select_episodes: int = 30
-    """Validation episodes per snapshot intention (--select validation)."""
+    """Validation episodes per snapshot intention, and per refit for --select attack."""
     select_seed: int = 3000
     """Env seed of the first validation episode; keep it apart from the test seeds."""
     select_top: int = 3
