@@ -53,7 +53,9 @@ def test_fit_adversary_lowers_the_kl_and_is_deterministic() -> None:
 def test_refit_config_refuses_bad_values() -> None:
     bad_values = [{"steps": 0}, {"victim_std": -1.0}, {"batch": -1}, {"snapshot": -5}]
     bad_values += [{"select": "best"}, {"select_episodes": 0}, {"select_from": -1}]
-    bad_values += [{"select_top": 0}]
+    bad_values += [{"select_top": 0}, {"select_until": -1}, {"states_until": -1}]
+    bad_values += [{"select": "validation", "select_from": 500, "select_until": 400}]
+    bad_values += [{"select": "training", "select_until": 400}]
     for bad in bad_values:
         with pytest.raises(BattleError):
             RefitConfig(**bad)  # type: ignore[arg-type]
@@ -147,6 +149,36 @@ def test_refit_select_attack_keeps_the_best_validated_refit(
     assert result["source_step"] == next(s for s in top if scored[s] == best)
     saved = json.loads((tiny_run / "att" / "selection.json").read_text())
     assert saved["picked"] == result["source_step"]
+
+
+def test_a_runs_first_steps_are_the_shorter_run_so_refit_can_stop_early(
+    tiny_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from battle.attacks.refit import validate_intentions
+
+    short = tmp_path / "short"
+    args = ["attack", "--preset", "tiny", "--scenario", "opposite", "--task", "door-unlock"]
+    assert main([*args, "--steps", "150", "--device", "cpu", "--out", str(short)]) == 0
+    for file in ("adversary.safetensors", "intention_actor.safetensors"):
+        a = load_tensors(short / "snapshots" / "step00000150" / file)
+        b = load_tensors(tiny_run / "snapshots" / "step00000150" / file)
+        assert all(torch.equal(v, b[k]) for k, v in a.items()), file
+    np.testing.assert_array_equal(replay_states(short), replay_states(tiny_run, until=150))
+    with pytest.raises(BattleError, match="fewer than 1000"):
+        replay_states(tiny_run, until=1000)
+
+    rows = validate_intentions(tiny_run, 0, 1, 5, last=150)
+    assert [r["step"] for r in rows] == [150]
+    assert rows[0]["env_steps"] == 500  # one Meta-World episode
+    capsys.readouterr()
+    argv = ["refit", str(tiny_run), "--select", "attack", "--select-until", "150"]
+    argv += ["--states-until", "150", "--select-episodes", "1", "--select-seed", "5"]
+    assert main([*argv, "--steps", "5", "--name", "early", "--no-progress", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["source_step"] == 150 and result["states"] == 150
+    assert result["selection_env_steps"] == 2 * 500  # the intention's episode, the attack's
+    meta = json.loads((tiny_run / "early" / "meta.json").read_text())
+    assert meta["selection_env_steps"] == 1000
 
 
 def test_best_validated_takes_the_most_successes_latest_on_ties() -> None:

@@ -72,12 +72,20 @@ class RefitConfig:
     to the later step (attack: to the better validated intention)."""
     select_from: int = 0
     """First env step whose snapshot --select validation/attack considers (0: every one)."""
+    select_until: int = 0
+    """Last env step whose snapshot --select considers (0: no limit). With --states-until the
+    same step, the refit is that of a run trained for this many steps: nothing in training
+    depends on --steps but the loop's length, so a longer run's first steps are the shorter
+    run's."""
     select_episodes: int = 30
     """Validation episodes per snapshot intention, and per refit for --select attack."""
     select_seed: int = 3000
     """Env seed of the first validation episode; keep it apart from the test seeds."""
     select_top: int = 3
     """How many of the best validated intentions --select attack refits towards."""
+    states_until: int = 0
+    """Fit on the replay's states of the first this many env steps only (0: the whole replay;
+    PEBBLE's replay never wraps, so its first N entries are the states of steps 1..N)."""
     steps: int = 10_000
     """Adam steps of the inner loss."""
     victim_std: float = 0.1
@@ -104,44 +112,69 @@ class RefitConfig:
             )
         if self.select != "none" and self.snapshot:
             raise BattleError("give either a refit snapshot or --select, not both")
-        if self.select_episodes < 1 or self.select_from < 0 or self.select_top < 1:
-            raise BattleError("refit select_episodes, select_top must be >= 1, select_from >= 0")
+        if self.select_episodes < 1 or self.select_top < 1:
+            raise BattleError("refit select_episodes and select_top must be >= 1")
+        if min(self.select_from, self.select_until, self.states_until) < 0:
+            raise BattleError("refit select_from, select_until and states_until must be >= 0")
+        if self.select_until and self.select_until < self.select_from:
+            raise BattleError("refit select_until must be 0 or >= select_from")
+        if self.select_until and self.select == "training":
+            raise BattleError("--select-until applies to --select validation or attack")
 
 
-def replay_states(run: Path) -> np.ndarray:
-    """Every state stored in the replay of ``run``'s latest checkpoint, oldest first."""
+def replay_states(run: Path, until: int = 0) -> np.ndarray:
+    """The states stored in the replay of ``run``'s latest checkpoint, oldest first: every one,
+    or (``until`` > 0) those of the first ``until`` env steps."""
     from battle.preferences.learner import IntentionLearner
 
     ckpt = latest_checkpoint(run)
     path = None if ckpt is None else ckpt / IntentionLearner.REPLAY_FILE
     if path is None or not path.is_file():
         raise BattleError(f"{run} has no checkpoint with a replay (a BATTLE run writes one)")
-    return np.ascontiguousarray(load_file(str(path))["obs"], dtype=np.float32)
+    obs = load_file(str(path))["obs"]
+    if until:
+        stored = len(obs)
+        if until > stored:
+            raise BattleError(f"{run}'s replay holds {stored} states, fewer than {until}")
+        pebble = read_json(run / "config.json")["pebble"]
+        if pebble["buffer_size"] < pebble["total_steps"]:
+            raise BattleError(f"{run}'s replay is shorter than its run: its states are not 1..N")
+        obs = obs[:until]
+    return np.ascontiguousarray(obs, dtype=np.float32)
 
 
 def validate_intentions(
-    run: Path, first: int, episodes: int, seed: int, show_progress: bool = False
+    run: Path, first: int, episodes: int, seed: int, show_progress: bool = False, last: int = 0
 ) -> list[dict[str, Any]]:
-    """Success of every snapshot intention of ``run`` from step ``first`` on, rolled out alone
-    (deterministic) for ``episodes`` episodes whose first reset uses ``seed``: one
-    ``{"step", "success_last", "success_any"}`` row per snapshot that keeps an actor."""
+    """Success of every snapshot intention of ``run`` from step ``first`` on (to ``last``; 0:
+    the end), rolled out alone (deterministic) for ``episodes`` episodes whose first reset uses
+    ``seed``: one ``{"step", "success_last", "success_any", "env_steps"}`` row per snapshot
+    that keeps an actor (``env_steps``: what its episodes cost)."""
     from battle.attacks.battle import INTENTION_SNAPSHOT, SNAPSHOTS
     from battle.evaluation.evaluate import evaluate_policy
 
     scenario, victim, _ = load_attack(run)
     steps = sorted(int(p.name.removeprefix("step")) for p in (run / SNAPSHOTS).glob("step*"))
     steps = [
-        s for s in steps if s >= first and (snapshot_folder(run, s) / INTENTION_SNAPSHOT).is_file()
+        s
+        for s in steps
+        if first <= s <= (last or s) and (snapshot_folder(run, s) / INTENTION_SNAPSHOT).is_file()
     ]
     if not steps:
-        raise BattleError(f"{run} keeps no snapshot intention from step {first} on")
+        span = f"{first}-{last}" if last else f"{first} on"
+        raise BattleError(f"{run} keeps no snapshot intention from step {span}")
     rows = []
     for step in steps:
         agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot_folder(run, step))
         act = partial(agent.act, deterministic=True)
         result = evaluate_policy(scenario, act, episodes, seed, show_progress, f"intention {step}")
         rows.append(
-            {"step": step, "success_last": result.success_last, "success_any": result.success_any}
+            {
+                "step": step,
+                "success_last": result.success_last,
+                "success_any": result.success_any,
+                "env_steps": result.env_steps,
+            }
         )
     return rows
 
@@ -227,7 +260,12 @@ def _candidates(
     if config.select == "none":
         return [config.snapshot], []
     rows = validate_intentions(
-        run, config.select_from, config.select_episodes, config.select_seed, show_progress
+        run,
+        config.select_from,
+        config.select_episodes,
+        config.select_seed,
+        show_progress,
+        config.select_until,
     )
     top = config.select_top if config.select == "attack" else 1
     return ranked_steps(rows)[:top], rows
@@ -244,7 +282,8 @@ def refit(
     if not run.is_dir():
         raise BattleError(f"run folder {run} does not exist")
     steps, validation = _candidates(run, config, show_progress)
-    states = replay_states(run)
+    states = replay_states(run, config.states_until)
+    spent = sum(int(r["env_steps"]) for r in validation)
     best: tuple[float, int, Any] | None = None
     for step in steps:
         fitted = _refit_towards(run, config, step, states, show_progress)
@@ -260,7 +299,7 @@ def refit(
                 show_progress,
                 with_clean=False,
             )
-            score = report.attack.success_last
+            score, spent = report.attack.success_last, spent + report.attack.env_steps
             next(r for r in validation if r["step"] == step)["attack_success_last"] = score
         if best is None or score > best[0]:
             best = (score, step, fitted)
@@ -274,13 +313,21 @@ def refit(
         write_json(out / "selection.json", {"picked": step, "validation": validation})
     window = max(1, min(500, len(losses) // 10))
     kl = {"first": float(np.mean(losses[:window])), "last": float(np.mean(losses[-window:]))}
-    write_meta(out, config.seed, method="battle-refit", source_step=step, states=len(states))
+    write_meta(
+        out,
+        config.seed,
+        method="battle-refit",
+        source_step=step,
+        states=len(states),
+        selection_env_steps=spent,
+    )
     return {
         "run_folder": str(run),
         "refit_folder": str(out),
         "scenario": scenario.name,
         "source_step": step,
         "validation": validation,
+        "selection_env_steps": spent,
         "states": len(states),
         "kl": kl,
         "lr": lr,

@@ -17,8 +17,8 @@ from battle.utils.seeding import seed_everything
 @dataclass(frozen=True)
 class RefitArgs:
     """Fit a finished BATTLE run's adversary to its final (or a snapshot's) intention on the
-    run's replay (no env steps, no labels); evaluate the result with `battle eval RUN
-    --refit`."""
+    run's replay (no labels; no env steps unless --select validation/attack, which reports
+    what its episodes cost); evaluate the result with `battle eval RUN --refit`."""
 
     run: str = ""
     """Run folder written by battle attack (a learned intention: --intention pebble)."""
@@ -40,7 +40,12 @@ def run_refit(ns: argparse.Namespace, argv: list[str]) -> tuple[dict[str, Any], 
         f"refit {config.steps} steps on {result['states']} replay states towards the "
         f"intention of {source}: "
         f"KL {result['kl']['first']:.3f} -> {result['kl']['last']:.3f}\n"
-        f"wrote {result['refit_folder']}; evaluate it with "
+        + (
+            f"the selection ran {result['selection_env_steps']} env steps\n"
+            if result["validation"]
+            else ""
+        )
+        + f"wrote {result['refit_folder']}; evaluate it with "
         f"`battle eval {args.run} --refit {args.name}`"
     )
     return {**result, "config": config_to_dict(config)}, text

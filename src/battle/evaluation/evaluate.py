@@ -36,6 +36,8 @@ class EvalResult:
     """Mean summed reward of the env itself."""
     per_episode: list[dict[str, Any]] = field(default_factory=list)
     """``{"any": bool, "last": bool, "first_success_step": int | None}`` per episode."""
+    env_steps: int = 0
+    """Env steps the episodes took together."""
 
     def headline(self, which: str) -> float:
         """The success count a scenario reports first (``any`` or ``last``)."""
@@ -67,6 +69,7 @@ def run_episodes(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     rows: list[dict[str, Any]] = []
     target_returns, env_returns = [], []
+    total_steps = 0
     bar = progress(episodes, desc, enabled=show_progress)
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed if ep == 0 else None)
@@ -86,6 +89,7 @@ def run_episodes(
             if terminated or truncated or (max_steps is not None and t >= max_steps):
                 break
         rows.append({"any": any_ok, "last": last_ok, "first_success_step": first})
+        total_steps += t
         if observations is not None:
             observations.append(np.stack(visited))
         target_returns.append(target_ret)
@@ -99,6 +103,7 @@ def run_episodes(
         mean_target_return=float(np.mean(target_returns)),
         mean_env_return=float(np.mean(env_returns)),
         per_episode=rows,
+        env_steps=total_steps,
     )
 
 
