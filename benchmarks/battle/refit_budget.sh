@@ -11,8 +11,9 @@
 #   b100: T = 100k; validate 70k..100k (7 x 10 episodes = 35k), refit towards the top 3 and
 #         keep the one whose attack validates best (3 x 10 episodes = 15k; two stages).
 # Validation episodes start at env seed 3000; the tests are the (30 episodes, seed
-# 1000) and 100 other episodes (seed 2000): RUN/eval{30,100}-VARIANT.json and records.
-# Usage: bash benchmarks/battle/refit_budget.sh b120|b100 PREFIX 1 2 3
+# 1000) and 100 other episodes (seed 2000): RUN/eval{30,100}-VARIANT.json and records
+# (TESTS=30: the 30 only).
+# Usage: [TESTS=30] bash benchmarks/battle/refit_budget.sh b120|b100 PREFIX 1 2 3
 set -euo pipefail
 export OMP_NUM_THREADS=1 MUJOCO_GL=egl
 variant=$1 prefix=$2; shift 2
@@ -25,7 +26,7 @@ for s in "$@"; do
   run=benchmarks/battle/$prefix-seed$s
   battle refit "$run" "${opts[@]}" --select-episodes 10 --select-seed 3000 --name "refit-$variant" \
     --no-progress --json > "$run/refit-$variant.json"
-  for n in 30 100; do
+  for n in ${TESTS:-30 100}; do
     seed=$([[ $n == 30 ]] && echo 1000 || echo 2000)
     battle eval "$run" --refit "refit-$variant" --episodes $n --seed $seed --no-progress \
       --record "$run/record-eval$n-refit-$variant.json" --json > "$run/eval$n-refit-$variant.json"
