@@ -16,9 +16,8 @@ for s in "$@"; do
   run=benchmarks/battle/$prefix-seed$s
   battle refit "$run" --select attack --select-from 90000 --select-episodes 30 --select-seed 3000 \
     --name refit-att --no-progress --json > "$run/refit-att.json"
-  pick=$(python -c "import json,sys
-rows = json.load(open(sys.argv[1]))['validation']
-print(max(rows, key=lambda r: (r['success_last'], r['step']))['step'])" "$run/refit-att.json")
+  pick=$(python -c "import json,sys; from battle.attacks.refit import best_validated
+print(best_validated(json.load(open(sys.argv[1]))['validation']))" "$run/refit-att.json")
   battle refit "$run" --snapshot "$pick" --name refit-sel --no-progress --json > "$run/refit-sel.json"
   for n in $tests; do
     seed=$([[ $n == 30 ]] && echo 1000 || echo 2000)
