@@ -100,6 +100,32 @@ def test_sac_update_shapes_and_metrics(rng: np.random.Generator) -> None:
     assert agent.act(rng.normal(size=6), deterministic=True).shape == (2,)
 
 
+def test_layer_norm_critic_normalises_hidden_features_and_round_trips(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
+    config = SACConfig(**{**TINY.__dict__, "critic_layer_norm": True})
+    agent = SAC(6, 2, config, torch.device("cpu"), torch.Generator().manual_seed(0))
+    norms = [m for m in agent.critic.q1 if isinstance(m, torch.nn.LayerNorm)]
+    assert len(norms) == len(config.hidden)
+    x = torch.randn(64, 8) * 50.0 + 7.0  # far from unit scale
+    features = agent.critic.q1[1](agent.critic.q1[0](x))  # Linear -> LayerNorm
+    torch.testing.assert_close(features.mean(-1), torch.zeros(64), atol=1e-5, rtol=0)
+    torch.testing.assert_close(features.std(-1, unbiased=False), torch.ones(64), atol=1e-3, rtol=0)
+    buf = ReplayBuffer(6, 2, 100)
+    for _ in range(50):
+        buf.add(rng.normal(size=6), rng.uniform(-1, 1, 2), 1.0, rng.normal(size=6), False)
+    agent.update(buf.sample(32, rng, agent.device))
+    agent.reset_critic()
+    assert any(isinstance(m, torch.nn.LayerNorm) for m in agent.critic.q2)
+    agent.save(tmp_path)
+    other = SAC(6, 2, config, torch.device("cpu"))
+    other.load(tmp_path)
+    s, a = torch.randn(5, 6), torch.rand(5, 2) * 2 - 1
+    torch.testing.assert_close(other.critic(s, a), agent.critic(s, a), rtol=0, atol=0)
+    plain = SAC(6, 2, TINY, torch.device("cpu"))
+    assert not any(isinstance(m, torch.nn.LayerNorm) for m in plain.critic.q1)
+
+
 def test_invalid_config_is_a_clear_error() -> None:
     with pytest.raises(BattleError, match="gamma"):
         SACConfig(gamma=1.5)

@@ -11,13 +11,20 @@ from torch import nn
 
 
 def mlp(
-    in_dim: int, out_dim: int, hidden: Sequence[int], activation: type[nn.Module] = nn.ReLU
+    in_dim: int,
+    out_dim: int,
+    hidden: Sequence[int],
+    activation: type[nn.Module] = nn.ReLU,
+    layer_norm: bool = False,
 ) -> nn.Sequential:
-    """``Linear -> act`` for each hidden width, then a final ``Linear`` to ``out_dim``."""
+    """``Linear [-> LayerNorm] -> act`` for each hidden width, then a final ``Linear``."""
     layers: list[nn.Module] = []
     last = in_dim
     for width in hidden:
-        layers += [nn.Linear(last, width), activation()]
+        layers.append(nn.Linear(last, width))
+        if layer_norm:
+            layers.append(nn.LayerNorm(width))
+        layers.append(activation())
         last = width
     layers.append(nn.Linear(last, out_dim))
     return nn.Sequential(*layers)
@@ -110,12 +117,23 @@ class TanhGaussianActor(nn.Module):
 
 
 class TwinQ(nn.Module):
-    """Two independent Q networks on ``(s, a)``; SAC uses their minimum."""
+    """Two independent Q networks on ``(s, a)``; SAC uses their minimum.
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int] = (256, 256, 256)) -> None:
+    ``layer_norm`` normalises every hidden layer before its activation (the critic of RLPD,
+    Ball et al. 2023, and BRO, Nauman et al. 2024: it bounds the Q features, which keeps the
+    critic from diverging at high update-to-data ratios).
+    """
+
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: Sequence[int] = (256, 256, 256),
+        layer_norm: bool = False,
+    ) -> None:
         super().__init__()
-        self.q1 = mlp(obs_dim + act_dim, 1, hidden)
-        self.q2 = mlp(obs_dim + act_dim, 1, hidden)
+        self.q1 = mlp(obs_dim + act_dim, 1, hidden, layer_norm=layer_norm)
+        self.q2 = mlp(obs_dim + act_dim, 1, hidden, layer_norm=layer_norm)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([obs, act], dim=-1)

@@ -59,6 +59,8 @@ class SACConfig:
     """Update actor and temperature every this many updates."""
     log_std_bounds: tuple[float, float] = (-5.0, 2.0)
     """Bounds of the actor's pre-tanh log standard deviation."""
+    critic_layer_norm: bool = False
+    """LayerNorm after every hidden layer of the critics (not in the paper; see ``TwinQ``)."""
 
     def __post_init__(self) -> None:
         for name in ("actor_lr", "critic_lr", "alpha_lr", "init_temperature", "tau"):
@@ -95,7 +97,7 @@ class SAC:
         self.actor = TanhGaussianActor(obs_dim, act_dim, config.hidden, config.log_std_bounds).to(
             device
         )
-        self.critic = TwinQ(obs_dim, act_dim, config.hidden).to(device)
+        self.critic = TwinQ(obs_dim, act_dim, config.hidden, config.critic_layer_norm).to(device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.tensor(
             np.log(config.init_temperature), device=device, requires_grad=True
@@ -183,7 +185,9 @@ class SAC:
 
     def reset_critic(self) -> None:
         """Re-initialise critics and their targets (PEBBLE does this after pre-training)."""
-        self.critic = TwinQ(self.obs_dim, self.act_dim, self.config.hidden).to(self.device)
+        self.critic = TwinQ(
+            self.obs_dim, self.act_dim, self.config.hidden, self.config.critic_layer_norm
+        ).to(self.device)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.critic_opt = adam(
             self.critic.parameters(), lr=self.config.critic_lr, betas=self.config.betas
