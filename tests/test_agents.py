@@ -1,5 +1,6 @@
 """SAC: maths of the tanh-Gaussian, update shapes, it learns, save/load, determinism."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -103,7 +104,7 @@ def test_sac_update_shapes_and_metrics(rng: np.random.Generator) -> None:
 def test_layer_norm_critic_normalises_hidden_features_and_round_trips(
     tmp_path: Path, rng: np.random.Generator
 ) -> None:
-    config = SACConfig(**{**TINY.__dict__, "critic_layer_norm": True})
+    config = replace(TINY, critic_layer_norm=True)
     agent = SAC(6, 2, config, torch.device("cpu"), torch.Generator().manual_seed(0))
     norms = [m for m in agent.critic.q1 if isinstance(m, torch.nn.LayerNorm)]
     assert len(norms) == len(config.hidden)
