@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Literal
 
 import pytest
 
-from battle.attacks.config import battle_preset
+from battle.attacks.config import BattleConfig, battle_preset
 from battle.cli.attack import AttackArgs, build_config
 from battle.cli.compare import CompareArgs, compare
 from battle.errors import BattleError
 from battle.experiments.methods import learned_config
+from battle.utils.checkpoint import config_from_dict
 from battle.utils.overrides import apply_overrides, convert, parse_overrides
 
 
@@ -116,3 +118,28 @@ def test_pbrl_refuses_a_bad_override_before_training(tmp_path: Path) -> None:
     with pytest.raises(BattleError, match="no field 'adversary_lr'"):
         pbrl(PbrlArgs(preset="tiny", out=str(out), override="adversary_lr=1e-3"))
     assert not out.exists()
+
+
+LONG_RECIPE = (
+    "pebble.updates_per_step=3 pebble.segment=50 pebble.feedback_every=2000 "
+    "pebble.queries_per_round=200 pebble.sac.critic_layer_norm=true"
+)
+
+
+def test_long_preset_is_the_recipe_of_the_committed_faucet_close_runs() -> None:
+    by_hand = AttackArgs(
+        preset="demo", steps=150_000, labels=5000, seed=1, target_tau=1e-4, override=LONG_RECIPE
+    )
+    assert build_config(AttackArgs(preset="long", seed=1)) == build_config(by_hand)
+    run = Path(__file__).parents[1] / "benchmarks/battle/ln-faucet-close-seed1/config.json"
+    if run.exists():  # the run folder the preset was chosen on
+        committed = config_from_dict(BattleConfig, json.loads(run.read_text()))
+        assert build_config(AttackArgs(preset="long", seed=1, device="cpu")) == committed
+
+
+def test_long_preset_drops_the_averaged_target_where_no_intention_is_learned() -> None:
+    assert battle_preset("long").target_tau == 1e-4
+    assert build_config(AttackArgs(preset="long", intention="none")).target_tau == 0.0
+    asked = build_config(AttackArgs(preset="long", target_tau=1e-3))
+    assert asked.target_tau == 1e-3
+    assert build_config(AttackArgs(preset="demo", intention="expert")).target_tau == 0.0

@@ -137,6 +137,10 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
     updates. ``demo`` (``battle demo``, chosen on the reacher scenario, seed 0): 80k steps,
     128x128 networks at lr 1e-3 (64x3 reward models), 1k pre-training steps, 10-step
     segments, 4000 labels in rounds of 100 every 1000 steps, 10 evaluation episodes.
+    ``long`` (the 150k-step Meta-World headline, chosen on opposite faucet-close seeds 1-2):
+    demo's networks and PEBBLE's ``long`` preset (150k steps, 5000 labels, 50-step segments,
+    rounds of 200 every 2000 steps, 3 intention updates per step, LayerNorm critics), the
+    adversary aiming at a Polyak average of the intention (``target_tau`` 1e-4).
     ``tiny``: seconds (tests).
     """
     if name not in PEBBLE_PRESETS:
@@ -162,15 +166,16 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
             inner_updates=10,
             attack_eval_episodes=5,
         )
-    elif name == "demo":
+    elif name in ("demo", "long"):
         base = BattleConfig(
-            pebble=PEBBLE_PRESETS["demo"],
+            pebble=PEBBLE_PRESETS[name],
             adversary_hidden=(128, 128),
             adversary_batch=256,
             adversary_lr=1e-3,
             inner_every=10,
             inner_updates=10,
             attack_eval_episodes=10,
+            target_tau=1e-4 if name == "long" else 0.0,
         )
     else:
         base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])

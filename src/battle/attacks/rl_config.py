@@ -68,7 +68,9 @@ def rl_attack_preset(name: str, **overrides: Any) -> RLAttackConfig:
     learning in 30k steps). ``demo``: BATTLE's demo schedule and label budget (PEBBLE demo
     preset: 80k steps, 4000 labels, 10-step segments) with a 128x128 PPO at lr 3e-4 on
     rollouts of 1000 steps (80 updates), so ``battle compare --preset demo`` differs from the
-    demo only in the method. ``tiny``: seconds (tests): 300 steps, 16x16 nets, rollouts of 60.
+    demo only in the method. ``long``: PEBBLE's ``long`` preset (BATTLE's 150k-step headline
+    schedule, 5000 labels) with demo's PPO. ``tiny``: seconds (tests): 300 steps, 16x16 nets,
+    rollouts of 60.
     """
     if name not in PEBBLE_PRESETS:
         raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
@@ -85,9 +87,9 @@ def rl_attack_preset(name: str, **overrides: Any) -> RLAttackConfig:
             ppo=PPOConfig(hidden=(256, 256), lr=3e-4, rollout_steps=1000),
             attack_eval_episodes=5,
         )
-    elif name == "demo":
+    elif name in ("demo", "long"):
         base = RLAttackConfig(
-            pebble=PEBBLE_PRESETS["demo"],
+            pebble=PEBBLE_PRESETS[name],
             ppo=PPOConfig(hidden=(128, 128), lr=3e-4, rollout_steps=1000),
             attack_eval_episodes=10,
         )

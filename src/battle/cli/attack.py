@@ -36,7 +36,7 @@ class AttackArgs:
     dims: str = ""
     """Perturbed observation dimensions, e.g. 0-3,36 (empty: all)."""
     preset: str = "cpu"
-    """paper, cpu, demo or tiny."""
+    """paper, cpu, demo, long or tiny."""
     steps: int = 0
     """Environment steps; 0 keeps the preset's. The replay grows with them (it never wraps)."""
     seed: int = 0
@@ -64,7 +64,8 @@ class AttackArgs:
     times g, clipped, as a deterministic target (see docs/attack.md); -1 keeps the preset's."""
     target_tau: float = -1.0
     """0: the losses aim at the live intention (the paper); tau > 0: at a Polyak average of
-    its actor with this rate per env step (see docs/attack.md); -1 keeps the preset's."""
+    its actor with this rate per env step (see docs/attack.md); -1 keeps the preset's (0 when
+    the intention is not learned in the run)."""
     weighting: bool = True
     """Learn the weighting function h_w (off: the ablation without h_w)."""
     combined: bool = True
@@ -79,6 +80,13 @@ class AttackArgs:
     """cpu, cuda or auto."""
     progress: bool = True
     """Progress bar on stderr."""
+
+
+def _target_tau(base: BattleConfig, args: AttackArgs) -> float:
+    """The asked rate, else the preset's where the run learns its intention, else 0."""
+    if args.target_tau >= 0:
+        return args.target_tau
+    return base.target_tau if args.intention == "pebble" else 0.0
 
 
 def build_config(args: AttackArgs) -> BattleConfig:
@@ -100,7 +108,7 @@ def build_config(args: AttackArgs) -> BattleConfig:
         loss_dims=parse_dims(args.loss_dims),
         critic_weight=base.critic_weight if args.critic_weight < 0 else args.critic_weight,
         target_gain=base.target_gain if args.target_gain < 0 else args.target_gain,
-        target_tau=base.target_tau if args.target_tau < 0 else args.target_tau,
+        target_tau=_target_tau(base, args),
         weighting=args.weighting,
         combined=args.combined,
     )

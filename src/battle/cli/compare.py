@@ -53,7 +53,7 @@ class CompareArgs:
     seeds: str = "0,1,2"
     """Comma-separated seeds (one run per method and seed)."""
     preset: str = "cpu"
-    """paper, cpu, demo or tiny (each method's preset of that name)."""
+    """paper, cpu, demo, long or tiny (each method's preset of that name)."""
     out: str = "runs/compare"
     """Folder of the runs, comparison.md and comparison.png."""
     episodes: int = 0

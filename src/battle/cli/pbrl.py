@@ -27,7 +27,7 @@ class PbrlArgs:
     labels: int = 0
     """Label budget; 0 keeps the preset's."""
     preset: str = "cpu"
-    """paper, cpu, demo or tiny."""
+    """paper, cpu, demo, long or tiny."""
     steps: int = 0
     """Environment steps; 0 keeps the preset's. The replay grows with them (it never wraps)."""
     oracle: bool = False

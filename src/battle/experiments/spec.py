@@ -32,7 +32,7 @@ METHODS: tuple[str, ...] = (
 random-net (an untrained adversary network's mean perturbation)."""
 
 PRESETS: tuple[str, ...] = tuple(PEBBLE_PRESETS)
-"""Presets every method has: paper, cpu, demo, tiny."""
+"""Presets every method has: paper, cpu, demo, long, tiny."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class SweepSpec:
     eps: tuple[float, ...] = (0.1,)
     """Threat-model budgets (L-inf radius on raw observations)."""
     preset: str = "cpu"
-    """paper, cpu, demo or tiny (each method's preset of that name)."""
+    """paper, cpu, demo, long or tiny (each method's preset of that name)."""
     oracle: bool = False
     """Learned methods use the teacher's true target reward instead of preferences."""
 
@@ -119,7 +119,7 @@ class RunSpec:
     eps: float
     """Threat-model budget."""
     preset: str
-    """paper, cpu, demo or tiny."""
+    """paper, cpu, demo, long or tiny."""
     oracle: bool
     """Learned methods use the true target reward (always False for random)."""
 

@@ -186,11 +186,24 @@ PEBBLE_PRESETS["demo"] = replace(
     ),
     reward=replace(PEBBLE_PRESETS["cpu"].reward, hidden=(64, 64, 64)),
 )
+PEBBLE_PRESETS["long"] = replace(
+    PEBBLE_PRESETS["demo"],
+    total_steps=150_000,
+    buffer_size=150_000,
+    segment=50,
+    max_feedback=5000,
+    feedback_every=2000,
+    queries_per_round=200,
+    updates_per_step=3,
+    sac=replace(PEBBLE_PRESETS["demo"].sac, critic_layer_norm=True),
+)
 """``paper`` (the official code's Meta-World settings), ``cpu`` (~15 min on 2 CPU cores:
 30k steps, 10 rounds of 64 queries, smaller nets), ``demo`` (``battle demo``'s schedule,
 chosen on reacher: 80k steps, 1k pre-training steps, 10-step segments, 4000 labels in rounds
-of 100 every 1000 steps, 128x128 SAC at lr 1e-3, 64x3 reward models) and ``tiny`` (seconds;
-tests)."""
+of 100 every 1000 steps, 128x128 SAC at lr 1e-3, 64x3 reward models), ``long`` (demo's nets
+for the 150k-step Meta-World headline, chosen on faucet-close seeds 1-2: 50-step segments,
+5000 labels in rounds of 200 every 2000 steps, 3 SAC updates per step, LayerNorm critics;
+about 2.3 h on one core) and ``tiny`` (seconds; tests)."""
 
 
 def pebble_preset(name: str, **overrides: Any) -> PebbleConfig:
