@@ -129,6 +129,10 @@ def test_run_configs() -> None:
     assert rl.oracle and rl.pebble.max_feedback == 64 and rl.threat.eps == 0.05
     default = ex.rl_config(RunSpec("opposite", "door-unlock", "sa-rl", 0, 0, 0.1, "tiny", False))
     assert default.pebble.max_feedback == 32  # the tiny preset's
+    long = RunSpec("opposite", "faucet-close", "battle", 1, 0, 0.1, "long", False)
+    assert ex.battle_config(long).target_tau == 1e-4
+    ablated = ex.battle_config(replace_method(long, "battle-no-intention"))
+    assert ablated.intention == "none" and ablated.target_tau == 0.0
 
 
 def replace_method(run: RunSpec, method: str) -> RunSpec:
