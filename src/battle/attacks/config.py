@@ -141,7 +141,8 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
     demo's networks and PEBBLE's ``long`` preset (150k steps, 5000 labels, 50-step segments,
     rounds of 200 every 2000 steps, 3 intention updates per step, LayerNorm critics), the
     adversary aiming at a Polyak average of the intention (``target_tau`` 1e-4).
-    ``tiny``: seconds (tests).
+    ``tiny``: seconds (tests). An ``intention`` other than ``pebble`` drops the preset's
+    ``target_tau`` to 0 unless ``target_tau`` is given too.
     """
     if name not in PEBBLE_PRESETS:
         raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
@@ -179,4 +180,6 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
         )
     else:
         base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])
+    if overrides.get("intention", base.intention) != "pebble":
+        overrides.setdefault("target_tau", 0.0)  # no learned intention to average
     return replace(base, **overrides)

@@ -82,15 +82,8 @@ class AttackArgs:
     """Progress bar on stderr."""
 
 
-def _target_tau(base: BattleConfig, args: AttackArgs) -> float:
-    """The asked rate, else the preset's where the run learns its intention, else 0."""
-    if args.target_tau >= 0:
-        return args.target_tau
-    return base.target_tau if args.intention == "pebble" else 0.0
-
-
 def build_config(args: AttackArgs) -> BattleConfig:
-    base = battle_preset(args.preset)
+    base = battle_preset(args.preset, intention=args.intention, intention_run=args.intention_run)
     pebble = base.pebble
     if args.labels:
         pebble = replace(pebble, max_feedback=args.labels)
@@ -102,13 +95,11 @@ def build_config(args: AttackArgs) -> BattleConfig:
         base,
         pebble=pebble,
         threat=threat,
-        intention=args.intention,  # type: ignore[arg-type]
-        intention_run=args.intention_run,
         victim_std=base.victim_std if args.victim_std < 0 else args.victim_std,
         loss_dims=parse_dims(args.loss_dims),
         critic_weight=base.critic_weight if args.critic_weight < 0 else args.critic_weight,
         target_gain=base.target_gain if args.target_gain < 0 else args.target_gain,
-        target_tau=_target_tau(base, args),
+        target_tau=base.target_tau if args.target_tau < 0 else args.target_tau,
         weighting=args.weighting,
         combined=args.combined,
     )

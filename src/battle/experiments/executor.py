@@ -34,14 +34,11 @@ EXECUTORS = ("local", "ray")
 
 def battle_config(run: RunSpec) -> BattleConfig:
     """The BATTLE configuration of ``run`` (ablation switches, seed, labels, eps, oracle)."""
-    no_intention = run.method == "battle-no-intention"
     config = battle_preset(
         run.preset,
         weighting=run.method != "battle-no-weighting",
         combined=run.method != "battle-no-combined",
-        intention="none" if no_intention else "pebble",
-        # an averaged intention target (preset long) has no intention to average without one
-        **({"target_tau": 0.0} if no_intention else {}),
+        intention="none" if run.method == "battle-no-intention" else "pebble",
     )
     pebble = replace(
         config.pebble,
