@@ -128,13 +128,24 @@ LONG_RECIPE = (
 
 def test_long_preset_is_the_recipe_of_the_committed_faucet_close_runs() -> None:
     by_hand = AttackArgs(
-        preset="demo", steps=150_000, labels=5000, seed=1, target_tau=1e-4, override=LONG_RECIPE
+        preset="demo",
+        steps=150_000,
+        labels=5000,
+        seed=4,
+        target_tau=1e-4,
+        victim_std=0.1,
+        override=LONG_RECIPE,
     )
-    assert build_config(AttackArgs(preset="long", seed=1)) == build_config(by_hand)
-    run = Path(__file__).parents[1] / "benchmarks/battle/ln-faucet-close-seed1/config.json"
-    if run.exists():  # the run folder the preset was chosen on
+    assert build_config(AttackArgs(preset="long", seed=4)) == build_config(by_hand)
+    run = Path(__file__).parents[1] / "benchmarks/battle/lnv-faucet-close-seed4/config.json"
+    if run.exists():  # the run folder the preset's last change was chosen on
         committed = config_from_dict(BattleConfig, json.loads(run.read_text()))
-        assert build_config(AttackArgs(preset="long", seed=1, device="cpu")) == committed
+        assert build_config(AttackArgs(preset="long", seed=4, device="cpu")) == committed
+    ln = Path(__file__).parents[1] / "benchmarks/battle/ln-faucet-close-seed1/config.json"
+    if ln.exists():  # --victim-std 0 (the paper's exact KL) gives sessions 26-27's runs
+        before = config_from_dict(BattleConfig, json.loads(ln.read_text()))
+        exact = AttackArgs(preset="long", seed=1, device="cpu", victim_std=0.0)
+        assert build_config(exact) == before
 
 
 def test_long_preset_drops_the_averaged_target_where_no_intention_is_learned() -> None:

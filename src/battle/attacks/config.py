@@ -140,7 +140,8 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
     ``long`` (the 150k-step Meta-World headline, chosen on opposite faucet-close seeds 1-2):
     demo's networks and PEBBLE's ``long`` preset (150k steps, 5000 labels, 50-step segments,
     rounds of 200 every 2000 steps, 3 intention updates per step, LayerNorm critics), the
-    adversary aiming at a Polyak average of the intention (``target_tau`` 1e-4).
+    adversary aiming at a Polyak average of the intention (``target_tau`` 1e-4) on the
+    action-space KL (``victim_std`` 0.1, chosen on seed 4; see benchmarks/battle/README.md).
     ``tiny``: seconds (tests). An ``intention`` other than ``pebble`` drops the preset's
     ``target_tau`` to 0 unless ``target_tau`` is given too.
     """
@@ -177,6 +178,7 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
             inner_updates=10,
             attack_eval_episodes=10,
             target_tau=1e-4 if name == "long" else 0.0,
+            victim_std=0.1 if name == "long" else 0.0,
         )
     else:
         base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])
