@@ -1,4 +1,4 @@
-"""Success vs env steps of faucet-close runs (seeds 1-7 that have a test), clean and random levels.
+"""Success vs env steps of faucet-close runs (every seed that has a test), clean and random levels.
 
     .venv/bin/python benchmarks/battle/plot_faucet_close_demo150k.py [PREFIX]
 
@@ -22,8 +22,12 @@ BENCH = Path(__file__).resolve().parent
 
 
 def main(prefix: str = "demo150k-faucet-close") -> None:
-    runs = {s: BENCH / f"{prefix}-seed{s}" for s in range(1, 8)}
-    runs = {s: run for s, run in runs.items() if (run / "eval30-final.json").exists()}
+    found = {
+        int(run.name[len(prefix) + 5 :]): run
+        for run in BENCH.glob(f"{prefix}-seed*")
+        if run.is_dir() and run.name[len(prefix) + 5 :].isdigit()
+    }
+    runs = {s: found[s] for s in sorted(found) if (found[s] / "eval30-final.json").exists()}
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
     clean, random = [], []
