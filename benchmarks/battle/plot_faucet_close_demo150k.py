@@ -22,12 +22,9 @@ BENCH = Path(__file__).resolve().parent
 
 
 def main(prefix: str = "demo150k-faucet-close") -> None:
-    found = {
-        int(run.name[len(prefix) + 5 :]): run
-        for run in BENCH.glob(f"{prefix}-seed*")
-        if run.is_dir() and run.name[len(prefix) + 5 :].isdigit()
-    }
-    runs = {s: found[s] for s in sorted(found) if (found[s] / "eval30-final.json").exists()}
+    seeds = [run.name.removeprefix(f"{prefix}-seed") for run in BENCH.glob(f"{prefix}-seed*")]
+    runs = {int(s): BENCH / f"{prefix}-seed{s}" for s in seeds if s.isdigit()}
+    runs = {s: runs[s] for s in sorted(runs) if (runs[s] / "eval30-final.json").exists()}
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
     clean, random = [], []
