@@ -148,3 +148,31 @@ def test_victim_training_resumes_from_its_checkpoint(
     assert [r["step"] for r in rows if "resume/step" in r] == [60]
     sac_steps = [r["step"] for r in rows if "sac/q" in r]
     assert sac_steps == list(range(10, 101, 10))
+
+
+def test_victim_training_can_finish_early_or_go_longer_from_a_checkpoint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import battle.victims.store as store
+    from battle.victims.train import preset, train_victim
+
+    config = preset("tiny", task="drawer-close", sac_steps=100, checkpoint_every=40, device="cpu")
+    out = tmp_path / "v"
+
+    def killed(*_: object, **__: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(store, "save_victim_actor", killed)
+    with pytest.raises(KeyboardInterrupt):
+        train_victim(config, out, show_progress=False, log_every=10)
+    assert json.loads((out / "checkpoint" / "state.json").read_text())["step"] == 80
+    with pytest.raises(BattleError, match="past --sac-steps 60"):
+        train_victim(replace(config, sac_steps=60), out, show_progress=False)
+    monkeypatch.undo()
+    summary = train_victim(replace(config, sac_steps=80), out, show_progress=False, log_every=10)
+    demo_steps = config.demo_episodes * config.demo_steps
+    assert summary["env_steps"] == demo_steps + 80 and (out / "actor.safetensors").is_file()
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert max(r["step"] for r in rows) == 80
+    held = json.loads((out / "train_config.json").read_text())
+    assert held["sac_steps"] == 80

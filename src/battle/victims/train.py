@@ -19,8 +19,10 @@ the Table 5 hyper-parameters, 1M steps. Hours per task on a CPU; use a GPU.
 Every ``checkpoint_every`` SAC steps the SAC networks, replay buffer, demonstrations and step
 count go to ``OUT/checkpoint/``; training the same config into the same folder again resumes
 from there (the episode in progress is cut, the optimisers' moments start fresh), so a killed
-long run loses at most ``checkpoint_every`` steps. The checkpoint is removed once the victim is
-written.
+long run loses at most ``checkpoint_every`` steps. The resumed run may ask for more or fewer
+``sac_steps`` (not fewer than the checkpoint's): a run that will not finish in time can be
+stopped and its victim written from the last checkpoint. The checkpoint is removed once the
+victim is written.
 """
 
 from __future__ import annotations
@@ -79,7 +81,8 @@ class VictimTrainConfig:
     critic_warmup: int = 2000
     """bc-sac: critic-only updates before the actor starts to change."""
     sac_steps: int = 10000
-    """Environment steps of SAC (fine-tune for bc-sac, all of training for sac)."""
+    """Environment steps of SAC (fine-tune for bc-sac, all of training for sac); resuming a
+    killed run may change it (down to its checkpoint's step, to write the victim from there)."""
     random_steps: int = 0
     """Uniform random actions before SAC acts (pure SAC)."""
     episode_steps: int = 200
@@ -240,19 +243,28 @@ def train_victim(
 def _resume_step(out: Path, ckpt: Path, config: VictimTrainConfig) -> int:
     """The step to resume from, after checking the folder holds a run of this config.
 
-    The device may differ (a run started on a CPU can go on on a GPU).
+    The device may differ (a run started on a CPU can go on on a GPU), and so may
+    ``sac_steps``: a killed run can be continued for longer, or finished early at its
+    checkpoint (``--sac-steps`` equal to the checkpoint's step writes the victim at once).
     """
     held_path = out / "train_config.json"
     held = read_json(held_path) if held_path.is_file() else {}
-    held.pop("device", None)
     wanted = json.loads(json.dumps(config_to_dict(config)))
-    wanted.pop("device", None)
+    for free in ("device", "sac_steps"):
+        held.pop(free, None)
+        wanted.pop(free, None)
     if held != wanted:
         raise BattleError(
             f"{out} holds a checkpoint of a different victim training; "
             "use another --out or delete its checkpoint/ folder"
         )
-    return int(read_json(ckpt / "state.json")["step"])
+    step = int(read_json(ckpt / "state.json")["step"])
+    if step > config.sac_steps:
+        raise BattleError(
+            f"{out}'s checkpoint is at SAC step {step}, past --sac-steps {config.sac_steps}; "
+            f"pass --sac-steps {step} (or more) to finish it from there"
+        )
+    return step
 
 
 def _save_checkpoint(
