@@ -137,6 +137,8 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
             str(run),
             "--override",
             "pebble.sac.tau=0.02",
+            "--victim",
+            "window-open",  # not the scenario's own: `battle eval` must attack this one too
             "--no-progress",
             "--json",
         ]
@@ -152,7 +154,9 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert np.isfinite(figures["attack"]["mean_target_return"])
     first = sorted((run / "snapshots").glob("step*"))[0]
     assert (first / "intention_actor.safetensors").is_file()
-    _, victim, _ = load_attack(run)
+    scenario, victim, _ = load_attack(run)
+    assert scenario.victim == "window-open"
+    assert json.loads((run / "scenario.json").read_text())["victim"] == "window-open"
     agent, own = load_intention(run, victim.obs_dim, victim.act_dim, first)
     saved = load_tensors(first / "intention_actor.safetensors")
     assert own and all(torch.equal(v, saved[k]) for k, v in agent.actor.state_dict().items())

@@ -62,7 +62,7 @@ def load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str)
     ckpt = latest_checkpoint(folder) if folder.is_dir() else None
     if ckpt is None or not (folder / "summary.json").is_file():
         raise BattleError(f"intention_run {run_dir!r} is not a finished `battle pbrl` run folder")
-    theirs = read_json(folder / "scenario.json")
+    theirs = {k: v for k, v in read_json(folder / "scenario.json").items() if k != "victim"}
     ours = {"name": scenario.name, "task": scenario.task, "options": scenario.options}
     if theirs != jsonable(ours):
         raise BattleError(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,8 @@ def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, An
         raise BattleError(f"run folder {run} does not exist")
     scen = read_json(run / "scenario.json")
     scenario = make_scenario(scen["name"], scen["task"], **scen.get("options", {}))
+    if scen.get("victim"):  # the victim the run attacked (older folders: the scenario's own)
+        scenario = replace(scenario, victim=scen["victim"])
     ckpt = checkpoint or latest_checkpoint(run)
     if ckpt is None:
         raise BattleError(f"{run} has no checkpoint yet")

@@ -134,9 +134,14 @@ def prepare_run_folder(
     dotted, e.g. ``pebble.total_steps``) or the scenario differs.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    scen = json.loads(
-        json.dumps({"name": scenario.name, "task": scenario.task, "options": scenario.options})
-    )
+    scen_dict: dict[str, Any] = {
+        "name": scenario.name,
+        "task": scenario.task,
+        "options": scenario.options,
+    }
+    if isinstance(scenario.victim, str | Path):
+        scen_dict["victim"] = str(scenario.victim)  # `battle eval` attacks the same victim
+    scen = json.loads(json.dumps(scen_dict))
     new = json.loads(json.dumps(config))
     existing = latest_checkpoint(out_dir) is not None or any(
         (out_dir / m).is_file() for m in markers
@@ -154,8 +159,11 @@ def prepare_run_folder(
                     f"cannot resume {out_dir}: config differs in {refused} "
                     f"(only {sorted(allowed)} may change)"
                 )
-        if (out_dir / "scenario.json").is_file() and read_json(out_dir / "scenario.json") != scen:
-            raise BattleError(f"cannot resume {out_dir}: it was run on another scenario")
+        if (out_dir / "scenario.json").is_file():
+            held, victim = read_json(out_dir / "scenario.json"), scen.get("victim")
+            held.setdefault("victim", victim)  # folders written before the victim was recorded
+            if held != {**scen, "victim": victim}:
+                raise BattleError(f"cannot resume {out_dir}: it was run on another scenario")
     write_json(out_dir / "config.json", new)
     write_json(out_dir / "scenario.json", scen)
     return existing
