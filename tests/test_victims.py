@@ -4,6 +4,7 @@ import json
 import zipfile
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -121,13 +122,16 @@ def test_sb3_import_never_unpickles_code(tmp_path: Path) -> None:
         read_sb3_policy(tmp_path / "evil.zip")
 
 
-def test_victim_training_resumes_from_its_checkpoint(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def _killed_victim_training(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, checkpoint_every: int
+) -> tuple[Any, Path]:
+    """A tiny 100-step victim training killed just before its victim is written."""
     import battle.victims.store as store
     from battle.victims.train import preset, train_victim
 
-    config = preset("tiny", task="drawer-close", sac_steps=100, checkpoint_every=60, device="cpu")
+    config = preset(
+        "tiny", task="drawer-close", sac_steps=100, checkpoint_every=checkpoint_every, device="cpu"
+    )
     out = tmp_path / "v"
 
     def killed(*_: object, **__: object) -> None:
@@ -136,6 +140,15 @@ def test_victim_training_resumes_from_its_checkpoint(
     monkeypatch.setattr(store, "save_victim_actor", killed)
     with pytest.raises(KeyboardInterrupt):
         train_victim(config, out, show_progress=False, log_every=10)
+    return config, out
+
+
+def test_victim_training_resumes_from_its_checkpoint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from battle.victims.train import train_victim
+
+    config, out = _killed_victim_training(tmp_path, monkeypatch, checkpoint_every=60)
     state = json.loads((out / "checkpoint" / "state.json").read_text())
     assert state["step"] == 60 and state["updates"] > 0
     assert (out / "checkpoint" / "demos.safetensors").is_file()
@@ -153,18 +166,9 @@ def test_victim_training_resumes_from_its_checkpoint(
 def test_victim_training_can_finish_early_or_go_longer_from_a_checkpoint(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import battle.victims.store as store
-    from battle.victims.train import preset, train_victim
+    from battle.victims.train import train_victim
 
-    config = preset("tiny", task="drawer-close", sac_steps=100, checkpoint_every=40, device="cpu")
-    out = tmp_path / "v"
-
-    def killed(*_: object, **__: object) -> None:
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(store, "save_victim_actor", killed)
-    with pytest.raises(KeyboardInterrupt):
-        train_victim(config, out, show_progress=False, log_every=10)
+    config, out = _killed_victim_training(tmp_path, monkeypatch, checkpoint_every=40)
     assert json.loads((out / "checkpoint" / "state.json").read_text())["step"] == 80
     with pytest.raises(BattleError, match="past --sac-steps 60"):
         train_victim(replace(config, sac_steps=60), out, show_progress=False)
