@@ -69,6 +69,15 @@ def test_nested_fields_are_set_and_the_rest_kept() -> None:
     assert later.adversary_lr == 1e-4  # left to right
 
 
+def test_fields_that_must_agree_may_be_overridden_in_any_order() -> None:
+    # late_labels alone fails the PEBBLE config's validation (late_from 0); all at once do not
+    text = "pebble.late_labels=1000 pebble.late_from=60000 pebble.late_every=10000"
+    pebble = apply_overrides(battle_preset("long"), text).pebble
+    assert (pebble.late_labels, pebble.late_from, pebble.late_every) == (1000, 60000, 10000)
+    with pytest.raises(BattleError, match="late_from after the first query step"):
+        apply_overrides(battle_preset("long"), "pebble.late_labels=1000")
+
+
 @pytest.mark.parametrize(
     ("text", "match"),
     [

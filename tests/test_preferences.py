@@ -377,6 +377,29 @@ def test_pebble_schedule_budget_and_uniform_first_round(tmp_path: Path) -> None:
     pebble.labels.close()
 
 
+def test_late_labels_are_held_back_then_asked_on_the_late_schedule(tmp_path: Path) -> None:
+    config = pebble_preset(
+        "tiny", max_feedback=32, queries_per_round=8, late_labels=12, late_from=200, late_every=40
+    )
+    rng = np.random.default_rng(3)
+    pebble = Pebble(3, 2, config, tmp_path, torch.device("cpu"), rng, first_query_step=50)
+    rounds = []
+    for step in range(1, 330):
+        obs = rng.normal(size=3)
+        pebble.observe(obs, rng.normal(size=2), float(obs[0]), done=step % 25 == 0)
+        before = len(pebble.labels)
+        if pebble.maybe_query(step):
+            rounds.append((step, len(pebble.labels) - before))
+    # 20 regular labels (every 60 steps, the third round cut to 4), 12 held back until 200
+    assert rounds == [(50, 8), (110, 8), (170, 4), (200, 8), (240, 4)]
+    assert pebble.labels.remaining == 0
+    pebble.labels.close()
+    with pytest.raises(BattleError, match="late_labels must be in"):
+        pebble_preset("tiny", late_labels=32)
+    with pytest.raises(BattleError, match="late_from after the first query step"):
+        pebble_preset("tiny", late_labels=8, late_from=50)
+
+
 def test_postponed_round_and_checkpoint_round_trip(tmp_path: Path) -> None:
     rng = np.random.default_rng(2)
     config = pebble_preset("tiny")

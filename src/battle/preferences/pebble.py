@@ -12,7 +12,10 @@ in :mod:`battle.preferences.learner`, or an attacker) calls, per env step::
 
 Schedule: the first round runs at ``first_query_step`` (``random_steps + unsup_steps``
 unless the driver says otherwise), then one every ``feedback_every`` steps while the label
-budget ``max_feedback`` lasts; the last round shrinks to fit the budget exactly. The first
+budget ``max_feedback`` lasts; the last round shrinks to fit the budget exactly. With
+``late_labels`` > 0 those rounds leave that many labels unasked, and from ``late_from`` on
+rounds run every ``late_every`` steps on what is left (a reserve for episodes of a trained
+policy: the regular rounds of a short run are all asked early). The first
 round (no labels yet) is uniform; later rounds use ``selection``. After each round the
 reward ensemble retrains on every label so far, continuing from its current weights.
 A round that falls due before any stored episode is as long as a segment is postponed
@@ -61,6 +64,14 @@ class PebbleConfig:
     """Queries per round (the last round shrinks to fit the budget)."""
     max_feedback: int = 7000
     """Label budget: queries asked over the whole run."""
+    late_labels: int = 0
+    """Labels held back for late rounds (0: none): the regular rounds stop while only these
+    are left, and from ``late_from`` on rounds come every ``late_every`` steps instead and may
+    spend the whole remaining budget, so labels also come from a trained policy's episodes."""
+    late_from: int = 0
+    """Env step of the first late round (used when ``late_labels`` > 0)."""
+    late_every: int = 10_000
+    """Env steps between late rounds."""
     selection: Selection = "disagreement"
     """Query selection after the first (uniform) round: uniform, disagreement or entropy."""
     oversample: int = 10
@@ -120,6 +131,18 @@ class PebbleConfig:
             if getattr(self, name) < 0:
                 raise BattleError(f"PebbleConfig.{name} must be >= 0, got {getattr(self, name)}")
         check_budget(self.max_feedback, self.queries_per_round)
+        if self.late_labels:
+            if not 0 < self.late_labels < self.max_feedback:
+                raise BattleError(
+                    f"PebbleConfig.late_labels must be in (0, max_feedback={self.max_feedback}), "
+                    f"got {self.late_labels}"
+                )
+            if self.late_from <= self.first_query_step or self.late_every < 1:
+                raise BattleError(
+                    "late rounds need late_from after the first query step "
+                    f"({self.first_query_step}) and late_every >= 1, got late_from "
+                    f"{self.late_from}, late_every {self.late_every}"
+                )
         if self.selection not in SELECTIONS:
             raise BattleError(f"unknown selection {self.selection!r}; valid: {SELECTIONS}")
         if self.first_query_step < 1:
@@ -297,12 +320,25 @@ class Pebble:
 
     # --- query rounds -----------------------------------------------------------------------
 
+    def late(self, step: int) -> bool:
+        """Whether ``step`` is in the late phase (``late_labels`` > 0 and from ``late_from``)."""
+        return self.config.late_labels > 0 and step >= self.config.late_from
+
+    def available(self, step: int) -> int:
+        """Labels a round at ``step`` may ask: the budget left, less the late reserve before."""
+        if self.late(step):
+            return self.labels.remaining
+        return max(0, self.labels.remaining - self.config.late_labels)
+
     def query_due(self, step: int) -> bool:
-        """Whether ``step`` is on the schedule and the budget is not spent."""
-        since = step - self.first_query_step
-        every = self.config.feedback_every
-        on_schedule = since >= 0 and since % every == 0
-        return (on_schedule or self.pending) and self.labels.remaining > 0
+        """Whether ``step`` is on the schedule and its phase's budget is not spent."""
+        cfg = self.config
+        if self.late(step):
+            on_schedule = (step - cfg.late_from) % cfg.late_every == 0
+        else:
+            since = step - self.first_query_step
+            on_schedule = since >= 0 and since % cfg.feedback_every == 0
+        return (on_schedule or self.pending) and self.available(step) > 0
 
     def maybe_query(self, step: int) -> bool:
         """Run a query round if one is due; True when the reward model changed."""
@@ -311,7 +347,7 @@ class Pebble:
     def query_round(self, step: int) -> bool:
         """Select, label, store, retrain now; True when the reward model changed."""
         cfg = self.config
-        n = min(cfg.queries_per_round, self.labels.remaining)
+        n = min(cfg.queries_per_round, self.available(step))
         if n == 0:
             return False
         self.pending = not self.episodes.can_cut(cfg.segment)

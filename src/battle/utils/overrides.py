@@ -72,42 +72,50 @@ def convert(text: str, tp: Any, name: str = "value") -> Any:
     raise BattleError(f"override {name}: fields of type {tp} cannot be set from text")
 
 
-def _set(config: Any, path: list[str], text: str, full: str, where: str = "the config") -> Any:
-    """``config`` with the field at ``path`` set from ``text`` (nested configs rebuilt)."""
+def _set(config: Any, items: list[tuple[list[str], str, str]], where: str = "the config") -> Any:
+    """``config`` with every ``(path, text, full)`` of ``items`` set (nested configs rebuilt).
+
+    All changes to one config go into one ``dataclasses.replace``, so its validation sees
+    them together: fields that must agree may be overridden in any order.
+    """
     fields = {f.name for f in dataclasses.fields(config) if not f.name.startswith("_")}
-    name = path[0]
-    if name not in fields:
-        raise BattleError(
-            f"override {full}: {where} has no field {name!r}; valid: {sorted(fields)}"
-        )
-    hint = typing.get_type_hints(type(config))[name]
-    current = getattr(config, name)
-    if len(path) > 1:
-        if not dataclasses.is_dataclass(current):
+    hints = typing.get_type_hints(type(config))
+    changes: dict[str, Any] = {}
+    nested: dict[str, list[tuple[list[str], str, str]]] = {}
+    for path, text, full in items:
+        name = path[0]
+        if name not in fields:
             raise BattleError(
-                f"override {full}: {name!r} is a {type(current).__name__}, not a config"
+                f"override {full}: {where} has no field {name!r}; valid: {sorted(fields)}"
             )
-        value = _set(
-            current, path[1:], text, full, name if where == "the config" else f"{where}.{name}"
-        )
-    elif dataclasses.is_dataclass(current):
-        valid = sorted(f.name for f in dataclasses.fields(current))
-        raise BattleError(f"override {full}: {name!r} is a nested config; set one of {valid}")
-    else:
-        value = convert(text, hint, full)
+        current = getattr(config, name)
+        if len(path) > 1:
+            if not dataclasses.is_dataclass(current):
+                raise BattleError(
+                    f"override {full}: {name!r} is a {type(current).__name__}, not a config"
+                )
+            nested.setdefault(name, []).append((path[1:], text, full))
+        elif dataclasses.is_dataclass(current):
+            valid = sorted(f.name for f in dataclasses.fields(current))
+            raise BattleError(f"override {full}: {name!r} is a nested config; set one of {valid}")
+        else:
+            changes[name] = convert(text, hints[name], full)  # a later value of a field wins
+    for name, sub in nested.items():
+        inner = name if where == "the config" else f"{where}.{name}"
+        changes[name] = _set(getattr(config, name), sub, inner)
     try:
-        return dataclasses.replace(config, **{name: value})
+        return dataclasses.replace(config, **changes)
     except (TypeError, ValueError) as exc:
-        raise BattleError(f"override {full}={text!r}: {exc}") from None
+        named = " ".join(f"{full}={text}" for _, text, full in items)
+        raise BattleError(f"override {named!r}: {exc}") from None
 
 
 def apply_overrides(config: T, text: str) -> T:
-    """``config`` with every ``path=value`` of ``text`` applied, left to right."""
+    """``config`` with every ``path=value`` of ``text`` applied (a later one of a path wins)."""
     if not dataclasses.is_dataclass(config) or isinstance(config, type):
         raise TypeError(f"expected a dataclass instance, got {type(config).__name__}")
-    for path, value in parse_overrides(text):
-        config = _set(config, path.split("."), value, path)
-    return config
+    items = [(path.split("."), value, path) for path, value in parse_overrides(text)]
+    return _set(config, items) if items else config
 
 
 __all__ = ["apply_overrides", "convert", "parse_overrides"]
