@@ -75,5 +75,7 @@ def test_a_resumed_log_drops_the_lines_after_its_checkpoint(tmp_path: Path) -> N
         (10, 10.0),
         (15, -1.0),
     ]
+    stamps = [r["time"] for r in read_metrics(path)]
+    assert all(isinstance(t, float) and t > 1.7e9 for t in stamps) and stamps == sorted(stamps)
     assert trim_after(path, 15) == 0 and trim_after(path, 4) == 3
     assert [r["step"] for r in read_metrics(path)] == [0]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+import time
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -18,7 +19,9 @@ class MetricsLog:
     Each call to :meth:`write` appends one line and flushes, so a killed run keeps every
     line it wrote. A run resumed from its checkpoint at step ``resume_from`` first drops the
     lines written after that step: they belong to steps it is about to run again, and keeping
-    them would leave each of those steps twice in the log.
+    them would leave each of those steps twice in the log. Every line also records
+    ``time``, the wall clock (Unix seconds) it was written at, so a run's pace can be read
+    off its log.
     """
 
     def __init__(self, path: Path, resume_from: int | None = None) -> None:
@@ -29,8 +32,8 @@ class MetricsLog:
         self._file = path.open("a")
 
     def write(self, step: int, **metrics: float | int | str) -> None:
-        """Append ``{"step": step, **metrics}``; non-finite floats are written as null."""
-        row: dict[str, Any] = {"step": step}
+        """Append ``{"step": step, "time": now, **metrics}``; non-finite floats become null."""
+        row: dict[str, Any] = {"step": step, "time": round(time.time(), 1)}
         for key, value in metrics.items():
             if isinstance(value, float) and not math.isfinite(value):
                 row[key] = None
