@@ -17,7 +17,7 @@ import torch
 from battle.agents.sac import SAC
 from battle.envs.scenarios import make_scenario
 from battle.evaluation.evaluate import run_episodes
-from battle.preferences.pebble import PebbleConfig
+from battle.preferences.pebble_config import PebbleConfig
 from battle.utils.checkpoint import config_from_dict, read_json
 from battle.utils.runs import latest_checkpoint
 from battle.victims.store import load_victim

@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from battle.attacks.threat import ThreatModel
 from battle.errors import BattleError
-from battle.preferences.pebble import PEBBLE_PRESETS, PebbleConfig
+from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig
 
 Intention = Literal["pebble", "expert", "pretrained", "none"]
 

@@ -8,7 +8,7 @@ from typing import Any, Literal
 from battle.agents.ppo import PPOConfig
 from battle.attacks.threat import ThreatModel
 from battle.errors import BattleError
-from battle.preferences.pebble import PEBBLE_PRESETS, PebbleConfig
+from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig
 
 ActorMethod = Literal["fgsm", "pgd"]
 

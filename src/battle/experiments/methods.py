@@ -25,7 +25,7 @@ from battle.attacks.sa_rl import train_sa_rl
 from battle.attacks.training import EVAL_SEED_OFFSET
 from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
-from battle.preferences.pebble import PebbleConfig, with_steps
+from battle.preferences.pebble_config import PebbleConfig, with_steps
 from battle.utils.checkpoint import write_json
 from battle.utils.logging import MetricsLog
 from battle.utils.overrides import apply_overrides

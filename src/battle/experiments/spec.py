@@ -16,7 +16,7 @@ import tomllib
 from battle.attacks.base import UNTRAINED_METHODS
 from battle.envs import TASKS, available_scenarios, make_scenario
 from battle.errors import BattleError
-from battle.preferences.pebble import PEBBLE_PRESETS
+from battle.preferences.pebble_config import PEBBLE_PRESETS
 
 METHODS: tuple[str, ...] = (
     "battle",

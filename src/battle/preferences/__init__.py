@@ -7,6 +7,7 @@
 * :mod:`~battle.preferences.losses`: Bradley-Terry maths as pure functions;
 * :mod:`~battle.preferences.reward_model`: the reward ensemble;
 * :mod:`~battle.preferences.entropy`: the k-NN state-entropy reward of pre-training;
+* :mod:`~battle.preferences.pebble_config`: its configuration and the named presets;
 * :mod:`~battle.preferences.pebble`: the schedule that ties them together, driven per step;
 * :mod:`~battle.preferences.learner`: SAC + PEBBLE advanced one env step at a time;
 * :mod:`~battle.preferences.intention`: SAC + PEBBLE, the intention policy's trainer.
@@ -21,13 +22,8 @@ from battle.preferences.losses import (
     preference_accuracy,
     preference_probability,
 )
-from battle.preferences.pebble import (
-    PEBBLE_PRESETS,
-    Pebble,
-    PebbleConfig,
-    pebble_preset,
-    with_steps,
-)
+from battle.preferences.pebble import Pebble
+from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig, pebble_preset, with_steps
 from battle.preferences.reward_model import EnsembleMLP, RewardEnsemble, RewardModelConfig
 from battle.preferences.segments import EpisodeStore, SegmentPairs, Segments
 from battle.preferences.selection import select_pairs

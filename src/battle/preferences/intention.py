@@ -48,7 +48,8 @@ from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.evaluation.evaluate import run_episodes
 from battle.preferences.learner import IntentionLearner
-from battle.preferences.pebble import Pebble, PebbleConfig
+from battle.preferences.pebble import Pebble
+from battle.preferences.pebble_config import PebbleConfig
 from battle.preferences.reward_model import RewardEnsemble, RewardModelConfig
 from battle.preferences.teachers import Teacher, TeacherConfig
 from battle.utils.checkpoint import (

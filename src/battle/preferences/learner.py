@@ -35,7 +35,8 @@ import torch
 
 from battle.agents.buffer import ReplayBuffer
 from battle.agents.sac import SAC
-from battle.preferences.pebble import Pebble, PebbleConfig
+from battle.preferences.pebble import Pebble
+from battle.preferences.pebble_config import PebbleConfig
 from battle.preferences.teachers import Teacher
 from battle.utils.checkpoint import read_json, write_json
 from battle.utils.logging import MetricsLog
