@@ -1,16 +1,29 @@
-"""Milliseconds per BATTLE training iteration, broken down (cpu preset sizes).
+"""Milliseconds per BATTLE training iteration, broken down, at a preset's sizes.
 
 Times, on random replay data: one env step of the perturbed victim, one intention SAC update,
 one inner adversary step, one outer (meta-gradient) step, one reward-model epoch over the
-preset's label budget and one relabelling of a full buffer (amortised over the run as if every
-query round trained all epochs: an upper bound); then the same matrix products alone
+label budget and one relabelling of a full buffer; then the same matrix products alone
 (forward + backward of each MLP at that batch), to show how far the whole is from the
 machine's limit.
+
+Reward learning is amortised two ways, both as if every query round trained all its epochs
+(the runs' accuracy stays near 0.8, under the 0.97 early stop, so they do): ``reward_learning
+_per_step_ms`` prices every round at the full label budget (an upper bound; the only figure
+before session 34), ``reward_schedule_per_step_ms`` at the labels each round really has (an
+epoch's cost grows linearly with them). ``run_minutes`` adds the in-training evaluations
+(attack and intention, ``attack_eval_episodes`` each, every ``eval_every`` steps) and
+estimates one run's compute on an otherwise idle machine.
+
 Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/battle/cost.py
+       [--preset long --scenario manipulation --task drawer-open
+        --victim benchmarks/victims/sac300k-drawer-open-seed1 --labels 9000]
+The defaults (cpu preset, opposite drawer-open, its zoo victim) are the ones of
+``cost-idle.json``.
 """
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import json
 import time
@@ -38,15 +51,41 @@ def timed(fn, n: int) -> float:  # type: ignore[no-untyped-def]
     return 1000 * (time.perf_counter() - start) / n
 
 
+def mlp_fb(sizes: list[int], batch: int) -> float:
+    """Forward + backward of a plain ReLU MLP of these widths at this batch (ms)."""
+    layers = [torch.nn.Linear(i, j) for i, j in itertools.pairwise(sizes)]
+    x = torch.randn(batch, sizes[0])
+
+    def run() -> None:
+        h = x
+        for layer in layers:
+            h = layer(h).relu()
+        h.sum().backward()
+
+    return timed(run, 50)
+
+
 def main() -> None:
-    cfg = battle_preset("cpu")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="cpu")
+    parser.add_argument("--scenario", default="opposite")
+    parser.add_argument("--task", default="drawer-open")
+    parser.add_argument("--victim", default="", help="zoo name or folder; empty: the scenario's")
+    parser.add_argument("--labels", type=int, default=0, help="label budget; 0: the preset's")
+    args = parser.parse_args()
+    cfg = battle_preset(args.preset)
+    if args.labels:
+        cfg = replace(cfg, pebble=replace(cfg.pebble, max_feedback=args.labels))
     dev = torch.device("cpu")
     rng = np.random.default_rng(0)
-    scenario = make_scenario("opposite", "drawer-open")
+    scenario = make_scenario(args.scenario, args.task)
+    if args.victim:
+        scenario = replace(scenario, victim=args.victim)
     env = scenario.make_env(0)
     victim = load_victim(scenario.victim)
+    pc = cfg.pebble
     adv = Adversary(39, cfg.threat, dev, cfg.adversary_hidden, cfg.adversary_lr)
-    sac = SAC(39, 4, cfg.pebble.sac, dev)
+    sac = SAC(39, 4, pc.sac, dev)
     wnet = WeightNet(39, cfg.weight_hidden)
     wopt = torch.optim.Adam(wnet.parameters(), lr=cfg.weight_lr)
     buf = ReplayBuffer(39, 4, 20_000)
@@ -77,8 +116,7 @@ def main() -> None:
     def outer() -> None:
         outer_update(adv, wnet, wopt, victim, sac, o, cfg.eta, None)
 
-    sac_batch = buf.sample(cfg.pebble.sac.batch_size, rng, dev)
-    pc = cfg.pebble
+    sac_batch = buf.sample(pc.sac.batch_size, rng, dev)
     reward = RewardEnsemble(39, 4, pc.reward, dev)
     k, n = pc.segment, pc.max_feedback
     pairs = LabelledPairs(
@@ -88,8 +126,7 @@ def main() -> None:
         rng.uniform(-1, 1, (n, k, 4)).astype(np.float32),
         rng.integers(0, 2, n).astype(np.float32),
     )
-    one_epoch = replace(pc.reward, max_epochs=1, stop_accuracy=2.0)
-    reward.config = one_epoch
+    reward.config = replace(pc.reward, max_epochs=1, stop_accuracy=2.0)
     relabel_buf = ReplayBuffer(39, 4, pc.buffer_size)
     relabel_buf.pos, relabel_buf.full = 0, True
     rows = {
@@ -100,43 +137,45 @@ def main() -> None:
         "reward_epoch_ms": timed(lambda: reward.train(pairs, rng), 3),
         "relabel_buffer_ms": timed(lambda: reward.relabel(relabel_buf), 3),
     }
-    rounds = pc.max_feedback // pc.queries_per_round
-    reward_per_step = (
-        rounds * (pc.reward.max_epochs * rows["reward_epoch_ms"] + rows["relabel_buffer_ms"])
-    ) / pc.total_steps  # worst case: every round trains all epochs
-    rows["reward_learning_per_step_ms"] = reward_per_step
+    epochs, relabel = pc.reward.max_epochs, rows["relabel_buffer_ms"]
+    q = pc.queries_per_round
+    rounds = n // q
+    rows["reward_learning_per_step_ms"] = (
+        rounds * (epochs * rows["reward_epoch_ms"] + relabel) / pc.total_steps
+    )
+    held = [min(n, q * (i + 1)) for i in range(-(-n // q))]  # labels held at each round
+    rows["reward_schedule_per_step_ms"] = (
+        sum(epochs * rows["reward_epoch_ms"] * h / n + relabel for h in held) / pc.total_steps
+    )
     per_iter = (
         rows["env_step_ms"]
-        + rows["intention_sac_update_ms"]
+        + pc.updates_per_step * rows["intention_sac_update_ms"]
         + rows["inner_step_ms"] * cfg.inner_updates / cfg.inner_every
         + rows["outer_step_ms"] / cfg.outer_every
-        + reward_per_step
     )
-    rows["iteration_ms"] = per_iter
+    rows["iteration_ms"] = per_iter + rows["reward_learning_per_step_ms"]
+    episode = pc.max_episode_steps or env.spec.max_episode_steps or 500
+    rows["eval_per_step_ms"] = (
+        2 * cfg.attack_eval_episodes * episode * rows["env_step_ms"] / pc.eval_every
+    )
+    rows["run_minutes"] = (
+        pc.total_steps
+        * (per_iter + rows["reward_schedule_per_step_ms"] + rows["eval_per_step_ms"])
+        / 60_000
+    )
 
-    # the same matrix products alone: forward + backward of plain MLPs at these batch sizes
-    def mlp_fb(sizes: list[int], batch: int) -> float:
-        layers = [torch.nn.Linear(i, j) for i, j in itertools.pairwise(sizes)]
-        x = torch.randn(batch, sizes[0])
-
-        def run() -> None:
-            h = x
-            for layer in layers:
-                h = layer(h).relu()
-            h.sum().backward()
-
-        return timed(run, 50)
-
-    sb = cfg.pebble.sac.batch_size
-    bare = (
-        3 * mlp_fb([43, 256, 256, 1], sb) * 2  # twin critics: target, current, actor pass
-        + 2 * mlp_fb([39, 256, 256, 8], sb)  # actor sample twice
-        + cfg.inner_updates
-        / cfg.inner_every
-        * (mlp_fb([39, 256, 256, 78], b) + mlp_fb([39, 256, 256, 256, 8], b))
+    sac_widths = list(pc.sac.hidden)
+    adv_widths = list(cfg.adversary_hidden)
+    victim_widths = [m.in_features for m in victim.modules() if isinstance(m, torch.nn.Linear)]
+    sb = pc.sac.batch_size
+    bare = pc.updates_per_step * (
+        3 * mlp_fb([43, *sac_widths, 1], sb) * 2  # twin critics: target, current, actor pass
+        + 2 * mlp_fb([39, *sac_widths, 8], sb)  # actor sample twice
+    ) + cfg.inner_updates / cfg.inner_every * (
+        mlp_fb([39, *adv_widths, 78], b) + mlp_fb([*victim_widths, 8], b)
     )
     rows["bare_matmul_ms"] = bare
-    rows["ratio_whole_to_bare"] = per_iter / bare
+    rows["ratio_whole_to_bare"] = rows["iteration_ms"] / bare
     print(json.dumps({k: round(v, 3) for k, v in rows.items()}, indent=2))
 
 
