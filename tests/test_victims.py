@@ -54,6 +54,7 @@ def test_victim_folder_round_trip(tmp_path: Path) -> None:
     torch.testing.assert_close(loaded(obs), actor.deterministic(obs), rtol=0, atol=0)
     meta = json.loads((tmp_path / "v" / "meta.json").read_text())
     assert meta["seed"] == 3 and "torch" in meta["versions"]
+    assert meta["torch_threads"] == torch.get_num_threads()
 
 
 def test_missing_and_corrupt_victims_are_clear_errors(tmp_path: Path) -> None:

@@ -1,8 +1,8 @@
 """Run folders and checkpoints.
 
 A checkpoint is a folder: ``config.json`` (the frozen config that made it), ``meta.json``
-(package, torch, gymnasium, Meta-World and MuJoCo versions, git revision, seed, time) and
-one ``<name>.safetensors`` per module. Loading reads only JSON and safetensors, so a
+(package, torch, gymnasium, Meta-World and MuJoCo versions, git revision, seed, time, torch
+threads) and one ``<name>.safetensors`` per module. Loading reads only JSON and safetensors, so a
 folder handed over by someone else cannot run code on this machine.
 """
 
@@ -78,12 +78,17 @@ def read_json(path: Path) -> Any:
 
 
 def write_meta(folder: Path, seed: int | None, **extra: Any) -> None:
-    """Write ``meta.json``: versions, git revision, seed, creation time and extras."""
+    """Write ``meta.json``: versions, git revision, seed, creation time, torch threads, extras.
+
+    The thread count is recorded because float sums split over a different number of threads
+    round differently, so the same seed and config give the same run only at the same count.
+    """
     meta = {
         "versions": versions(),
         "git_revision": git_revision(),
         "seed": seed,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "torch_threads": torch.get_num_threads(),
         **extra,
     }
     write_json(folder / "meta.json", meta)
