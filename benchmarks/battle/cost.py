@@ -154,7 +154,7 @@ def main() -> None:
         + rows["outer_step_ms"] / cfg.outer_every
     )
     rows["iteration_ms"] = per_iter + rows["reward_learning_per_step_ms"]
-    episode = pc.max_episode_steps or env.spec.max_episode_steps or 500
+    episode = pc.max_episode_steps or int(getattr(env.spec, "max_episode_steps", None) or 500)
     rows["eval_per_step_ms"] = (
         2 * cfg.attack_eval_episodes * episode * rows["env_step_ms"] / pc.eval_every
     )
