@@ -4,9 +4,11 @@
 # the test (30 episodes, env seed 1000) of the final adversary, with the clean victim
 # and the random attack on the same episodes, and a recorded copy for benchmarks/results.
 #
-# A run costs about 2 h 15 min of compute with both cores to itself (OMP_NUM_THREADS=2) and
-# does not fit a session if it shares them, so start it first thing in a session:
-#   nohup bash benchmarks/battle/drawer_open_long.sh 2 > /tmp/drawer-open-seed2.log 2>&1 &
+# One run took 95 min alone on the two cores (OMP_NUM_THREADS=2, seed 1, session 35). Two
+# at once with one thread each are estimated at about 125 min (benchmarks/battle/README.md,
+# "Sessions 33-35"), so start them first thing in a session:
+#   for s in 2 3; do OMP_NUM_THREADS=1 nohup bash benchmarks/battle/drawer_open_long.sh $s \
+#     > /tmp/drawer-open-seed$s.log 2>&1 & done
 # Re-running it on the same machine resumes a killed run and skips a finished test.
 # Afterwards: python benchmarks/collect_results.py, and the plot
 #   python benchmarks/battle/plot_runs.py benchmarks/battle/lnv-mani-drawer-open.png \
