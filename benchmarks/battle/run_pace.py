@@ -21,10 +21,11 @@ import json
 import statistics
 from pathlib import Path
 
+from battle.utils.logging import read_metrics
+
 
 def pace(run: Path) -> dict[str, float]:
-    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
-    rows = [r for r in rows if "time" in r]
+    rows = [r for r in read_metrics(run / "metrics.jsonl") if "time" in r]
     if not rows:
         raise SystemExit(f"{run}: no timed metrics lines (written before session 33?)")
     train = [(r["step"], r["time"]) for r in rows if any(k.startswith("sac/") for k in r)]
