@@ -5,8 +5,8 @@
 # and the random attack on the same episodes, and a recorded copy for benchmarks/results.
 #
 # One run took 95 min alone on the two cores (OMP_NUM_THREADS=2, seed 1, session 35). Two
-# at once with one thread each are estimated at about 125 min (benchmarks/battle/README.md,
-# "Sessions 33-35"), so start them first thing in a session:
+# at once with one thread each took 116 min plus 3 for their tests (seeds 2 and 3, session
+# 36; benchmarks/battle/README.md), so start them first thing in a session:
 #   for s in 2 3; do OMP_NUM_THREADS=1 nohup bash benchmarks/battle/drawer_open_long.sh $s \
 #     > /tmp/drawer-open-seed$s.log 2>&1 & done
 # Re-running it on the same machine resumes a killed run and skips a finished test.
