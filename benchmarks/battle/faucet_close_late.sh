@@ -5,6 +5,9 @@
 # 10k steps from 60k on. Tune on seeds 3 and 8 (the weak and a strong seed of the six
 # reported), report on new seeds (9 and up) only.
 #
+# Outcome (session 37, benchmarks/battle/README.md): rejected. On the 30 test episodes seed 3
+# gave 66.7% (plain preset 70.0%) and seed 8 56.7% (plain 100%); report seed 9 gave 100%.
+#
 # Each run costs about 1 h 45 min to 2 h 20 min with another run beside it on the two cores,
 # so two seeds fit a session if started first thing:
 #   nohup bash benchmarks/battle/faucet_close_late.sh 3 > /tmp/late3.log 2>&1 &
