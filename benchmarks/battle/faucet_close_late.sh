@@ -9,7 +9,8 @@
 # gave 66.7% (plain preset 70.0%) and seed 8 56.7% (plain 100%); report seed 9 gave 100%.
 #
 # Each run costs about 1 h 45 min to 2 h 20 min with another run beside it on the two cores,
-# so two seeds fit a session if started first thing:
+# so two seeds fit a session if started first thing (session 37 measured 110-111 min a run
+# with three side by side at one thread each):
 #   nohup bash benchmarks/battle/faucet_close_late.sh 3 > /tmp/late3.log 2>&1 &
 #   nohup bash benchmarks/battle/faucet_close_late.sh 8 > /tmp/late8.log 2>&1 &
 # Re-running it on the same machine resumes a killed run and skips a finished test. Then the
