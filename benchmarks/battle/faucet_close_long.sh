@@ -8,7 +8,8 @@
 # Session 38 ran seeds 10, 11 and 12 (never run with any config before) side by side at one
 # thread each, decided before any of them started: every one counts, and the preset's
 # faucet-close figure becomes the mean over all nine seeds run with it (3-8 and 10-12),
-# whatever they give. Three at once took about 110 min a run in session 37:
+# whatever they give. Outcome: 100%, 76.7% and 33.3% on the 30 test episodes, so 83.0% over the
+# nine seeds (benchmarks/battle/README.md, "Session 38"). Three at once took 120-124 min a run:
 #   for s in 10 11 12; do nohup bash benchmarks/battle/faucet_close_long.sh $s \
 #     > /tmp/long$s.log 2>&1 & done
 # Re-running it on the same machine resumes a killed run and skips a finished test.
