@@ -19,6 +19,8 @@ run's own in-training evaluations (``training``) or on fresh validation episodes
 (``validation``, :func:`validate_intentions`; written to ``selection.json``), or refits
 towards the few best validated ones and keeps the refit whose attack validates best
 (``attack``); with validation the refit costs env episodes, though still no label.
+``RefitConfig.rollout_steps`` adds on-policy states: DAgger rollouts of the attacked victim
+(:mod:`battle.attacks.onpolicy`), also env steps and no label.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ from safetensors.numpy import load_file
 
 from battle.attacks.bilevel import inner_update, intention_distribution, state_weights
 from battle.attacks.config import BattleConfig
+from battle.attacks.onpolicy import on_policy_fit
 from battle.attacks.saved import best_snapshot, load_attack, load_intention, snapshot_folder
 from battle.errors import BattleError
 from battle.utils.checkpoint import (
@@ -100,6 +103,18 @@ class RefitConfig:
     """Adam learning rate (fresh optimiser state); 0: the run's adversary_lr."""
     seed: int = 0
     """Seed of the minibatch draws."""
+    rollout_steps: int = 0
+    """> 0: DAgger (battle.attacks.onpolicy): spend this many env steps rolling out the
+    attacked victim (deterministic) in --rollout-rounds rounds, and draw --rollout-share of
+    each minibatch from the states it visited; the --steps Adam steps are split over the
+    rounds. Counted in selection_env_steps. 0: the replay's states only."""
+    rollout_rounds: int = 6
+    """Rounds of rollouts then updates, with --rollout-steps."""
+    rollout_share: float = 0.5
+    """Share of each minibatch drawn from the on-policy states, with --rollout-steps."""
+    rollout_seed: int = 5000
+    """Env seed of the first rollout episode (round r, episode k: seed + 1000 r + k); keep it
+    apart from the test and validation seeds."""
 
     def __post_init__(self) -> None:
         if self.steps < 1:
@@ -118,6 +133,10 @@ class RefitConfig:
             raise BattleError("refit select_from, select_until and states_until must be >= 0")
         if self.select_until and self.select_until < self.select_from:
             raise BattleError("refit select_until must be 0 or >= select_from")
+        if self.rollout_steps < 0 or not 0.0 <= self.rollout_share <= 1.0:
+            raise BattleError("refit rollout_steps must be >= 0 and rollout_share in [0, 1]")
+        if self.rollout_steps and not 1 <= self.rollout_rounds <= self.rollout_steps:
+            raise BattleError("refit rollout_rounds must be between 1 and rollout_steps")
         if self.select_until and self.select == "training":
             raise BattleError("--select-until applies to --select validation or attack")
 
@@ -200,13 +219,21 @@ def fit_adversary(
     rng: np.random.Generator,
     dims: tuple[int, ...] | None = None,
     show_progress: bool = False,
+    extra: np.ndarray | None = None,
+    share: float = 0.0,
 ) -> list[float]:
     """``steps`` unweighted inner updates of ``adversary`` towards ``actor`` (fixed) on
-    minibatches of ``states`` drawn with ``rng``; the KL of every step."""
+    minibatches of ``states`` drawn with ``rng``; the KL of every step. With ``extra``, a
+    ``share`` of each minibatch (rounded) is drawn from ``extra`` instead."""
     losses: list[float] = []
+    k = 0 if extra is None or len(extra) == 0 else round(share * batch)
     bar = progress(steps, "refit", enabled=show_progress)
     for _ in range(steps):
-        obs = torch.as_tensor(states[rng.integers(0, len(states), size=batch)])
+        drawn = states[rng.integers(0, len(states), size=batch - k)]
+        if k:
+            assert extra is not None
+            drawn = np.concatenate([drawn, extra[rng.integers(0, len(extra), size=k)]])
+        obs = torch.as_tensor(drawn)
         target = intention_distribution(actor, obs)  # type: ignore[arg-type]
         weights = state_weights(None, obs)
         losses.append(inner_update(adversary, loss_victim, target, weights, obs, dims))
@@ -217,9 +244,10 @@ def fit_adversary(
 
 def _refit_towards(
     run: Path, config: RefitConfig, step: int, states: np.ndarray, show_progress: bool
-) -> tuple[Any, Any, Any, list[float], float]:
-    """Scenario, victim, adversary, KL per step and learning rate of the refit that starts
-    from snapshot ``step`` (0: the run's end) and follows that snapshot's intention."""
+) -> tuple[Any, Any, Any, list[float], float, int]:
+    """Scenario, victim, adversary, KL per step, learning rate and rollout env steps of the
+    refit that starts from snapshot ``step`` (0: the run's end) and follows that snapshot's
+    intention."""
     from battle.attacks.battle import TARGET_ACTOR
 
     snapshot = snapshot_folder(run, step) if step else None
@@ -237,18 +265,31 @@ def _refit_towards(
     lr = config.lr or run_config.adversary_lr
     for group in adversary.opt.param_groups:
         group["lr"] = lr
-    losses = fit_adversary(
+    fit = partial(
+        fit_adversary,
         adversary,
         loss_victim,
         agent.actor,
-        states,
-        config.steps,
-        config.batch or run_config.adversary_batch,
-        np.random.default_rng(config.seed),
-        run_config.loss_dims,
-        show_progress,
+        batch=config.batch or run_config.adversary_batch,
+        rng=np.random.default_rng(config.seed),
+        dims=run_config.loss_dims,
+        show_progress=show_progress,
+        share=config.rollout_share,
     )
-    return scenario, victim, adversary, losses, lr
+    if not config.rollout_steps:
+        return scenario, victim, adversary, fit(states, config.steps), lr, 0
+    losses, spent, _ = on_policy_fit(
+        lambda s, n, extra: fit(s, n, extra=extra),
+        scenario,
+        victim,
+        adversary,
+        states,
+        config.rollout_steps,
+        config.rollout_rounds,
+        config.steps,
+        config.rollout_seed,
+    )
+    return scenario, victim, adversary, losses, lr, spent
 
 
 def _candidates(
@@ -287,6 +328,7 @@ def refit(
     best: tuple[float, int, Any] | None = None
     for step in steps:
         fitted = _refit_towards(run, config, step, states, show_progress)
+        spent += fitted[5]
         score = 0.0
         if config.select == "attack":
             scenario, victim, adversary = fitted[:3]
@@ -304,7 +346,7 @@ def refit(
         if best is None or score > best[0]:
             best = (score, step, fitted)
     assert best is not None
-    _, step, (scenario, _, adversary, losses, lr) = best
+    _, step, (scenario, _, adversary, losses, lr, _) = best
     out = run / name
     out.mkdir(parents=True, exist_ok=True)
     adversary.save(out)
