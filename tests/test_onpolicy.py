@@ -106,4 +106,8 @@ def test_refit_with_rollouts_counts_its_env_steps_and_is_deterministic(
     assert results[0]["selection_env_steps"] == 90
     assert weights[0] == weights[1]
     assert json.loads((run / "a" / "config.json").read_text())["rollout_steps"] == 90
-    assert main(["eval", str(run), "--refit", "a", "--episodes", "1", "--no-progress"]) == 0
+    record = tmp_path / "a.record.json"
+    argv = ["eval", str(run), "--refit", "a", "--episodes", "1", "--no-progress", "--no-random"]
+    assert main([*argv, "--record", str(record)]) == 0
+    trained = json.loads((run / "result.json").read_text())["env_steps"]
+    assert json.loads(record.read_text())["env_steps"] == trained + 90  # the rollouts count

@@ -95,7 +95,9 @@ def test_refit_writes_an_adversary_that_battle_eval_loads(
     code = main([*eval_args, "--json", "--record", str(record_file)])
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert code == 0 and figures["refit"]["folder"] == "refit" and figures["refit"]["steps"] == 30
-    assert json.loads(record_file.read_text())["refit"]["victim_std"] == 0.1
+    saved = json.loads(record_file.read_text())
+    assert saved["refit"]["victim_std"] == 0.1 and saved["refit"]["env_steps"] == 0
+    assert saved["env_steps"] == json.loads((tiny_run / "result.json").read_text())["env_steps"]
     code = main([*eval_args])
     assert code == 0 and "adversary: refit (refit, 30 steps" in capsys.readouterr().out
 

@@ -102,8 +102,9 @@ def evaluation_record(
     ``figures`` is the summary ``battle eval`` prints (attack, clean and optionally random
     parts). ``snapshot_step`` names the evaluated snapshot (None: the final adversary; its
     ``env_steps`` then stay the run's); ``figures["averaged_snapshots"]``, where ``battle eval
-    --average`` gave it, and ``figures["refit"]`` (``battle eval --refit``) are kept. The
-    run's own evaluation is kept under ``run_eval``.
+    --average`` gave it, and ``figures["refit"]`` (``battle eval --refit``) are kept; a
+    refit's ``env_steps`` are those it was fitted on (its ``states_until``, else the run's)
+    plus those its own episodes cost. The run's own evaluation is kept under ``run_eval``.
     """
     missing = [k for k in SUCCESS_FIELDS if k not in run_record]
     if missing:
@@ -120,7 +121,9 @@ def evaluation_record(
     if "averaged_snapshots" in figures:
         record["averaged_snapshots"] = list(figures["averaged_snapshots"])
     if "refit" in figures:
-        record["refit"] = dict(figures["refit"])
+        refit = record["refit"] = dict(figures["refit"])
+        trained = int(refit.get("states_until") or record["env_steps"])
+        record["env_steps"] = trained + int(refit.get("env_steps", 0))
     if "random" in figures:
         record["random_success_any_step"] = float(figures["random"]["success_any"])
         record["random_success_last_step"] = float(figures["random"]["success_last"])

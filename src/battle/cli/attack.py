@@ -228,7 +228,12 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     if averaged:
         figures["averaged_snapshots"] = averaged
     if args.refit:
-        figures["refit"] = {"folder": args.refit, **read_json(run / args.refit / "config.json")}
+        meta = read_json(run / args.refit / "meta.json")
+        figures["refit"] = {
+            "folder": args.refit,
+            **read_json(run / args.refit / "config.json"),
+            "env_steps": int(meta.get("selection_env_steps", 0)),
+        }
     if args.random:
         rnd = RandomAttack(adversary.threat, victim.obs_dim, seed=args.seed)
         figures["random"] = evaluate_attack(
