@@ -17,8 +17,9 @@ from battle.utils.seeding import seed_everything
 @dataclass(frozen=True)
 class RefitArgs:
     """Fit a finished BATTLE run's adversary to its final (or a snapshot's) intention on the
-    run's replay (no labels; no env steps unless --select validation/attack, which reports
-    what its episodes cost); evaluate the result with `battle eval RUN --refit`."""
+    run's replay (no labels; no env steps unless --select validation/attack or
+    --rollout-steps, which report what their episodes cost); evaluate the result with
+    `battle eval RUN --refit`."""
 
     run: str = ""
     """Run folder written by battle attack (a learned intention: --intention pebble)."""
@@ -41,8 +42,8 @@ def run_refit(ns: argparse.Namespace, argv: list[str]) -> tuple[dict[str, Any], 
         f"intention of {source}: "
         f"KL {result['kl']['first']:.3f} -> {result['kl']['last']:.3f}\n"
         + (
-            f"the selection ran {result['selection_env_steps']} env steps\n"
-            if result["validation"]
+            f"its episodes ran {result['selection_env_steps']} env steps\n"
+            if result["selection_env_steps"]
             else ""
         )
         + f"wrote {result['refit_folder']}; evaluate it with "
