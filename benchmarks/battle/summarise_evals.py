@@ -31,7 +31,7 @@ def _figures(run: Path, name: str) -> dict[str, Any] | None:
 
 
 def _rate(fig: dict[str, Any] | None, who: str = "attack") -> tuple[float, float] | None:
-    if fig is None:
+    if fig is None or who not in fig:
         return None
     return 100 * fig[who]["success_last"], 100 * fig[who]["success_any"]
 
