@@ -66,10 +66,10 @@ def on_policy_fit(
     rounds: int,
     steps: int,
     seed: int,
-) -> tuple[list[float], int, int]:
+) -> tuple[list[float], int]:
     """DAgger rounds (module docstring). ``fit(states, steps, extra)`` runs ``steps`` inner
     updates on minibatches drawn from ``states`` and the on-policy ``extra``; returns the KL of
-    every update, the env steps spent and the on-policy states kept."""
+    every update and the env steps spent (one on-policy state each)."""
     if rounds < 1 or env_steps < rounds:
         raise ValueError(f"need 1 <= rounds <= env_steps, got {rounds} and {env_steps}")
     gathered: list[np.ndarray] = []
@@ -84,4 +84,4 @@ def on_policy_fit(
         spent += len(states)
         if updates:
             losses += fit(replay, updates, np.concatenate(gathered))
-    return losses, spent, sum(len(g) for g in gathered)
+    return losses, spent

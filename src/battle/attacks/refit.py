@@ -278,7 +278,7 @@ def _refit_towards(
     )
     if not config.rollout_steps:
         return scenario, victim, adversary, fit(states, config.steps), lr, 0
-    losses, spent, _ = on_policy_fit(
+    losses, spent = on_policy_fit(
         lambda s, n, extra: fit(s, n, extra=extra),
         scenario,
         victim,
