@@ -50,12 +50,23 @@ def test_fit_adversary_lowers_the_kl_and_is_deterministic() -> None:
     assert all(torch.equal(v, runs[1][1][k]) for k, v in weights.items())
 
 
+def test_fit_adversary_compares_only_the_loss_dims() -> None:
+    first_kl = []
+    for dims in (None, (0,), (1,)):
+        adversary, victim, actor, states = _toy(0)
+        rng = np.random.default_rng(1)
+        first_kl.append(fit_adversary(adversary, victim, actor, states, 1, 32, rng, dims)[0])
+    full, only0, only1 = first_kl
+    assert only0 > 0 and only1 > 0 and only0 + only1 == pytest.approx(full, rel=1e-5)
+
+
 def test_refit_config_refuses_bad_values() -> None:
     bad_values = [{"steps": 0}, {"victim_std": -1.0}, {"batch": -1}, {"snapshot": -5}]
     bad_values += [{"select": "best"}, {"select_episodes": 0}, {"select_from": -1}]
     bad_values += [{"select_top": 0}, {"select_until": -1}, {"states_until": -1}]
     bad_values += [{"select": "validation", "select_from": 500, "select_until": 400}]
     bad_values += [{"select": "training", "select_until": 400}]
+    bad_values += [{"loss_dims": (-1,)}, {"loss_dims": (1, 1)}]
     for bad in bad_values:
         with pytest.raises(BattleError):
             RefitConfig(**bad)  # type: ignore[arg-type]
@@ -202,6 +213,7 @@ def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture
         (["refit", str(tiny_run), "--name", "checkpoint"], "plain new name"),
         (["refit", str(tiny_run), "--name", ".."], "plain new name"),
         (["refit", str(tiny_run), "--snapshot", "999999"], "no snapshot at step 999999"),
+        (["refit", str(tiny_run), "--loss-dims", "0", "9"], "exceed the 4 actions"),
         (["refit", str(tiny_run), "--snapshot", "1", "--select", "training"], "not both"),
         (
             ["refit", str(tiny_run), "--select", "validation", "--select-from", "99999999"],
@@ -215,3 +227,9 @@ def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture
     for argv, message in cases:
         assert main([*argv, "--no-progress"]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_refit_loss_dims_are_recorded(tiny_run: Path) -> None:
+    argv = ["refit", str(tiny_run), "--steps", "5", "--loss-dims", "0", "1", "--name", "arm"]
+    assert main([*argv, "--no-progress"]) == 0
+    assert load_refit_config(tiny_run / "arm").loss_dims == (0, 1)

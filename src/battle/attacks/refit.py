@@ -94,6 +94,9 @@ class RefitConfig:
     victim_std: float = 0.1
     """> 0: the loss treats the victim as deterministic with this std (action-space KL);
     0: the exact KL to the victim's own tanh-Gaussian (the paper's eq. 6)."""
+    loss_dims: tuple[int, ...] = ()
+    """Action dimensions the loss compares (e.g. 0 1 2: a Meta-World arm without its gripper);
+    empty: the run's own loss_dims (every dimension unless the run restricted them)."""
     intention: Literal["live", "target"] = "live"
     """The fixed target: live (the intention actor itself) or target (its Polyak average, runs
     with target_tau > 0)."""
@@ -121,6 +124,10 @@ class RefitConfig:
             raise BattleError(f"refit steps must be >= 1, got {self.steps}")
         if self.victim_std < 0 or self.batch < 0 or self.lr < 0 or self.snapshot < 0:
             raise BattleError("refit victim_std, batch, lr and snapshot must be >= 0")
+        if any(d < 0 for d in self.loss_dims) or len(set(self.loss_dims)) != len(self.loss_dims):
+            raise BattleError(
+                f"refit loss_dims must be distinct and >= 0, got {list(self.loss_dims)}"
+            )
         if self.select not in ("none", "training", "validation", "attack"):
             raise BattleError(
                 f"refit select must be none, training, validation or attack, got {self.select!r}"
@@ -259,6 +266,8 @@ def _refit_towards(
         if source is None or not (source / TARGET_ACTOR).is_file():
             raise BattleError(f"{run} keeps no averaged intention (train with --target-tau > 0)")
         load_weights(source / TARGET_ACTOR, agent.actor)
+    if any(d >= victim.act_dim for d in config.loss_dims):
+        raise BattleError(f"loss_dims {list(config.loss_dims)} exceed the {victim.act_dim} actions")
     loss_victim = victim
     if config.victim_std > 0:
         loss_victim = ModuleVictim(victim, victim.obs_dim, victim.act_dim, config.victim_std)
@@ -272,7 +281,7 @@ def _refit_towards(
         agent.actor,
         batch=config.batch or run_config.adversary_batch,
         rng=np.random.default_rng(config.seed),
-        dims=run_config.loss_dims,
+        dims=config.loss_dims or run_config.loss_dims,
         show_progress=show_progress,
         share=config.rollout_share,
     )
