@@ -47,12 +47,11 @@ from battle.attacks.bilevel import (
     sharpened_target,
     state_weights,
 )
-from battle.attacks.config import BattleConfig, battle_preset
+from battle.attacks.config import BattleConfig, battle_preset, check_loss_dims
 from battle.attacks.intentions import load_pretrained, scripted_intention
 from battle.attacks.training import train_and_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario, space_dims
-from battle.errors import BattleError
 from battle.evaluation.evaluate import evaluate_policy
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.teachers import Teacher
@@ -99,8 +98,7 @@ class BattleRun:
         obs_dim, act_dim = space_dims(self.env)
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
-        if any(d >= act_dim for d in config.loss_dims):
-            raise BattleError(f"loss_dims {list(config.loss_dims)} exceed the {act_dim} actions")
+        check_loss_dims(config.loss_dims, act_dim)
         self.loss_victim: Victim = self.victim
         """The victim as the inner and outer losses see it (see ``BattleConfig.victim_std``)."""
         if config.victim_std > 0:

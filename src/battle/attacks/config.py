@@ -12,6 +12,14 @@ from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig
 Intention = Literal["pebble", "expert", "pretrained", "none"]
 
 
+def check_loss_dims(dims: tuple[int, ...], act_dim: int | None = None, owner: str = "") -> None:
+    """Refuse loss dimensions that repeat, are negative or (given ``act_dim``) out of range."""
+    if any(d < 0 for d in dims) or len(set(dims)) != len(dims):
+        raise BattleError(f"{owner}loss_dims must be distinct and >= 0, got {list(dims)}")
+    if act_dim is not None and any(d >= act_dim for d in dims):
+        raise BattleError(f"loss_dims {list(dims)} exceed the {act_dim} actions")
+
+
 @dataclass(frozen=True)
 class BattleConfig:
     """The BATTLE attack: PEBBLE schedule, threat model, adversary, h_w and ablations."""
@@ -89,8 +97,7 @@ class BattleConfig:
         for name in ("adversary_batch", "inner_every", "inner_updates", "outer_every"):
             if getattr(self, name) < 1:
                 raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if any(d < 0 for d in self.loss_dims) or len(set(self.loss_dims)) != len(self.loss_dims):
-            raise BattleError(f"loss_dims must be distinct and >= 0, got {list(self.loss_dims)}")
+        check_loss_dims(self.loss_dims)
         uses = {
             "critic_weight": "needs the intention's critic",
             "target_gain": "sharpens a learned intention",

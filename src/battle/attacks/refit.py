@@ -35,7 +35,7 @@ import torch
 from safetensors.numpy import load_file
 
 from battle.attacks.bilevel import inner_update, intention_distribution, state_weights
-from battle.attacks.config import BattleConfig
+from battle.attacks.config import BattleConfig, check_loss_dims
 from battle.attacks.onpolicy import on_policy_fit
 from battle.attacks.saved import best_snapshot, load_attack, load_intention, snapshot_folder
 from battle.errors import BattleError
@@ -124,10 +124,7 @@ class RefitConfig:
             raise BattleError(f"refit steps must be >= 1, got {self.steps}")
         if self.victim_std < 0 or self.batch < 0 or self.lr < 0 or self.snapshot < 0:
             raise BattleError("refit victim_std, batch, lr and snapshot must be >= 0")
-        if any(d < 0 for d in self.loss_dims) or len(set(self.loss_dims)) != len(self.loss_dims):
-            raise BattleError(
-                f"refit loss_dims must be distinct and >= 0, got {list(self.loss_dims)}"
-            )
+        check_loss_dims(self.loss_dims, owner="refit ")
         if self.select not in ("none", "training", "validation", "attack"):
             raise BattleError(
                 f"refit select must be none, training, validation or attack, got {self.select!r}"
@@ -266,8 +263,7 @@ def _refit_towards(
         if source is None or not (source / TARGET_ACTOR).is_file():
             raise BattleError(f"{run} keeps no averaged intention (train with --target-tau > 0)")
         load_weights(source / TARGET_ACTOR, agent.actor)
-    if any(d >= victim.act_dim for d in config.loss_dims):
-        raise BattleError(f"loss_dims {list(config.loss_dims)} exceed the {victim.act_dim} actions")
+    check_loss_dims(config.loss_dims, victim.act_dim)
     loss_victim = victim
     if config.victim_std > 0:
         loss_victim = ModuleVictim(victim, victim.obs_dim, victim.act_dim, config.victim_std)
