@@ -497,3 +497,69 @@ def test_updates_per_step_sets_the_update_to_data_ratio(tmp_path: Path, utd: int
     assert learner.agent.updates - before == utd
     with pytest.raises(BattleError, match="updates_per_step"):
         replace(config, updates_per_step=0)
+
+
+# --- RUNE's exploration bonus -------------------------------------------------------------
+
+
+def test_reward_spread_is_the_members_population_std(rng: np.random.Generator) -> None:
+    config = RewardModelConfig(hidden=(8,), ensemble_size=3)
+    model = RewardEnsemble(3, 1, config, torch.device("cpu"), torch.Generator().manual_seed(0))
+    obs, act = rng.normal(size=(7, 3)), rng.normal(size=(7, 1))
+    members = model.member_rewards(T(obs, dtype=torch.float32), T(act, dtype=torch.float32))
+    members = members.detach().numpy()
+    mean, std = model.predict_spread(obs, act)
+    np.testing.assert_allclose(mean, members.mean(0), rtol=1e-6)
+    np.testing.assert_allclose(std, members.std(0), rtol=1e-5)  # numpy's ddof=0
+    assert (std > 0).all()
+    buffer, spread = ReplayBuffer(3, 1, capacity=10), np.full(10, -1.0, np.float32)
+    for i in range(6):
+        buffer.add(obs[i], act[i], 0.0, obs[i + 1], False)
+    model.relabel(buffer, spread)
+    np.testing.assert_allclose(spread[:6], std[:6], rtol=1e-5)
+    assert (spread[6:] == -1).all()  # slots not yet filled are left alone
+
+
+def test_rune_bonus_schedule_golden_numbers_and_errors() -> None:
+    config = replace(pebble_preset("tiny"), explore_bonus=0.05, explore_decay=1e-5)
+    assert config.bonus_scale(0) == pytest.approx(0.05)
+    assert config.bonus_scale(50_000) == pytest.approx(0.05 * math.exp(50_000 * math.log1p(-1e-5)))
+    assert config.bonus_scale(50_000) == pytest.approx(0.030327, rel=1e-4)
+    assert pebble_preset("tiny").bonus_scale(10) == 0.0
+    with pytest.raises(BattleError, match="explore_bonus"):
+        replace(config, explore_bonus=-0.1)
+    with pytest.raises(BattleError, match="explore_decay"):
+        replace(config, explore_decay=1.0)
+    with pytest.raises(BattleError, match="oracle"):
+        replace(config, oracle=True)
+
+
+def test_rune_bonus_adds_the_spread_to_the_sac_reward(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from battle.preferences.learner import IntentionLearner
+
+    config = replace(pebble_preset("tiny"), explore_bonus=0.5)
+    learner = IntentionLearner(
+        4, 2, config, tmp_path, torch.device("cpu"), np.random.default_rng(0)
+    )
+    assert learner.slot_arrays["reward_std"] is learner.reward_std
+    rng = np.random.default_rng(1)
+    for _ in range(config.sac.batch_size):
+        learner.observe(
+            rng.normal(size=4), rng.uniform(-1, 1, 2), 0.0, rng.normal(size=4), False, False
+        )
+    assert learner.reward_std is not None
+    learner.reward_std[: len(learner.buffer)] = rng.uniform(0, 1, len(learner.buffer))
+    seen: list[torch.Tensor] = []
+    monkeypatch.setattr(learner.agent, "update", lambda batch: seen.append(batch.rew) or {})
+    state = learner.rng.bit_generator.state
+    learner.update(bonus=0.2)
+    learner.rng.bit_generator.state = state  # the same indices again
+    learner.update()
+    with_bonus, without = seen
+    learner.rng.bit_generator.state = state
+    drawn = learner.rng.integers(0, len(learner.buffer), size=config.sac.batch_size)
+    np.testing.assert_allclose(
+        (with_bonus - without).numpy(), 0.2 * learner.reward_std[drawn], rtol=1e-5, atol=1e-7
+    )

@@ -19,7 +19,9 @@ attack, whose combined policy collects the data) calls per step::
    update on r̂.
 
 SAC updates wait until the buffer holds one SAC batch. New transitions are stored with the
-current r̂ (0 before the first round; relabelled then).
+current r̂ (0 before the first round; relabelled then). With RUNE's exploration bonus
+(``PebbleConfig.explore_bonus`` > 0) each slot also keeps the ensemble's standard deviation,
+and the SAC updates of step ``t`` learn on ``r̂ + beta_t * std``.
 
 The agent may act in a space of its own while r̂ scores the executed action (BATTLE's
 ablation without an intention policy trains its adversary, whose action is a perturbation,
@@ -71,6 +73,11 @@ class IntentionLearner:
         if agent_act_dim is not None:
             self.agent_actions = np.zeros((self.buffer.capacity, agent_act_dim), np.float32)
             self.slot_arrays["agent_actions"] = self.agent_actions
+        self.reward_std: np.ndarray | None = None
+        """The reward ensemble's standard deviation per buffer slot (RUNE's bonus only)."""
+        if config.explore_bonus > 0:
+            self.reward_std = np.zeros(self.buffer.capacity, np.float32)
+            self.slot_arrays["reward_std"] = self.reward_std
         self.labels_reloaded = len(self.pebble.labels)
         """Queries found in the run folder's label store when the learner was built."""
         self.queried = False
@@ -83,8 +90,12 @@ class IntentionLearner:
         if self.config.oracle or self.pebble.labels.num_labelled <= self.pebble.trained_on:
             return False
         self.pebble.train_reward()
-        self.pebble.relabel(self.buffer)
+        self.relabel()
         return True
+
+    def relabel(self) -> None:
+        """Rewrite the buffer's rewards (and the bonus's spreads) with the current r̂."""
+        self.pebble.relabel(self.buffer, self.reward_std)
 
     def observe(
         self,
@@ -108,14 +119,19 @@ class IntentionLearner:
                 raise ValueError("this learner's agent acts in its own space: pass agent_action")
             self.agent_actions[self.buffer.pos] = agent_action
         self.pebble.observe(obs, act, teacher_reward, done)
+        r_hat, spread = 0.0, 0.0
         if self.config.oracle:
             r_hat = teacher_reward
-        else:
-            r_hat = float(self.pebble.reward(obs, act)) if self.pebble.has_reward else 0.0
+        elif self.pebble.has_reward:
+            mean, std = self.pebble.reward_spread(obs, act)
+            r_hat, spread = float(mean), float(std)
+        if self.reward_std is not None:
+            self.reward_std[self.buffer.pos] = spread
         self.buffer.add(obs, act, r_hat, next_obs, terminated)
 
-    def update(self, intrinsic: bool = False) -> dict[str, float]:
-        """One SAC update (on the state-entropy reward if ``intrinsic``), once a batch fits."""
+    def update(self, intrinsic: bool = False, bonus: float = 0.0) -> dict[str, float]:
+        """One SAC update, once a batch fits: on the state-entropy reward if ``intrinsic``,
+        else on r̂ plus ``bonus`` times the ensemble's spread (RUNE; needs ``explore_bonus``)."""
         batch = self.config.sac.batch_size
         if len(self.buffer) < batch:
             return {}
@@ -128,6 +144,9 @@ class IntentionLearner:
             states = self.buffer.obs[: len(self.buffer)]
             rew = self.pebble.intrinsic_reward(sample.obs, states)
             sample = sample._replace(rew=rew.to(sample.rew.dtype))
+        elif bonus and self.reward_std is not None:
+            spread = torch.as_tensor(self.reward_std[idx], device=self.device)
+            sample = sample._replace(rew=sample.rew + bonus * spread)
         return self.agent.update(sample)
 
     def learn(self, step: int, log: MetricsLog | None = None) -> dict[str, float]:
@@ -141,17 +160,17 @@ class IntentionLearner:
         if step == pebble.first_query_step:
             self.queried = False if cfg.oracle else pebble.query_round(step)
             if pebble.has_reward:
-                pebble.relabel(self.buffer)
+                self.relabel()
             if cfg.unsup_steps > 0:
                 self.agent.reset_critic()
             for _ in range(cfg.reset_updates):
-                metrics = self.update()
+                metrics = self.update(bonus=cfg.bonus_scale(step))
         elif step > pebble.first_query_step:
             self.queried = False if cfg.oracle else pebble.maybe_query(step)
             if self.queried:
-                pebble.relabel(self.buffer)
+                self.relabel()
             for _ in range(cfg.updates_per_step):
-                metrics = self.update()
+                metrics = self.update(bonus=cfg.bonus_scale(step))
         elif step > cfg.random_steps:
             for _ in range(cfg.updates_per_step):
                 metrics = self.update(intrinsic=True)

@@ -117,9 +117,14 @@ class Pebble:
         """Learned reward (ensemble mean) of ``(..., obs_dim)``, ``(..., act_dim)`` arrays."""
         return self.reward_model.predict(obs, act)
 
-    def relabel(self, buffer: ReplayBuffer) -> None:
-        """Rewrite every stored reward of ``buffer`` with the learned reward."""
-        self.reward_model.relabel(buffer)
+    def reward_spread(self, obs: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Learned reward and the ensemble's standard deviation (RUNE's exploration signal)."""
+        return self.reward_model.predict_spread(obs, act)
+
+    def relabel(self, buffer: ReplayBuffer, spread: np.ndarray | None = None) -> None:
+        """Rewrite every stored reward of ``buffer`` with the learned reward (and ``spread``
+        per slot with the ensemble's standard deviation, if given)."""
+        self.reward_model.relabel(buffer, spread)
 
     def intrinsic_reward(
         self, obs: torch.Tensor, states: np.ndarray | torch.Tensor

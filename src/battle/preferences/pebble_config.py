@@ -54,6 +54,12 @@ class PebbleConfig:
     """Env steps of the whole run."""
     entropy_k: int = 5
     """k of the k-NN state-entropy reward."""
+    explore_bonus: float = 0.0
+    """RUNE's beta_0 (Liang et al. 2022; 0: off, plain PEBBLE): the intention's SAC learns on
+    ``r̂ + beta_t * std(r̂)``, the ensemble's disagreement as an exploration bonus, with
+    ``beta_t = explore_bonus * (1 - explore_decay) ** step`` (RUNE: beta_0 = 0.05)."""
+    explore_decay: float = 1e-5
+    """RUNE's decay rate rho of the bonus, per env step (1e-5 keeps 60% of it at 50k)."""
     reset_updates: int = 100
     """SAC updates right after the first round (critic reset after pre-training)."""
     updates_per_step: int = 1
@@ -111,6 +117,13 @@ class PebbleConfig:
                     f"({self.first_query_step}) and late_every >= 1, got late_from "
                     f"{self.late_from}, late_every {self.late_every}"
                 )
+        if self.explore_bonus < 0 or not 0 <= self.explore_decay < 1:
+            raise BattleError(
+                "PebbleConfig.explore_bonus must be >= 0 and explore_decay in [0, 1), got "
+                f"{self.explore_bonus} and {self.explore_decay}"
+            )
+        if self.explore_bonus > 0 and self.oracle:
+            raise BattleError("PebbleConfig.explore_bonus needs a learned reward (oracle is on)")
         if self.selection not in SELECTIONS:
             raise BattleError(f"unknown selection {self.selection!r}; valid: {SELECTIONS}")
         if self.first_query_step < 1:
@@ -120,6 +133,10 @@ class PebbleConfig:
                 f"max_episode_steps {self.max_episode_steps} is shorter than a segment "
                 f"({self.segment})"
             )
+
+    def bonus_scale(self, step: int) -> float:
+        """RUNE's ``beta_t`` at env step ``step`` (0 when the bonus is off)."""
+        return self.explore_bonus * (1.0 - self.explore_decay) ** step
 
     @property
     def first_query_step(self) -> int:
