@@ -423,6 +423,45 @@ def test_loss_dims_drop_the_other_actions_from_the_inner_loss(tmp_path: Path) ->
         _tiny(loss_dims=(1, 1))
 
 
+def test_intention_follow_pulls_the_intention_towards_the_attacked_victim(
+    tmp_path: Path,
+) -> None:
+    from battle.attacks.bilevel import follow_loss
+    from battle.attacks.kl import policy_kl
+
+    run = BattleRun(make_scenario(*SCENARIO), _tiny(intention_follow=0.5), tmp_path / "a")
+    try:
+        assert run.follow is not None
+        actor, obs = run.learner.agent.actor, torch.randn(64, run.victim.obs_dim)
+        seen = run.config.threat.apply(obs, run.adversary.delta(obs))
+        loc, log_std = actor(obs)
+        mine = run.victim.distribution(obs)._replace(loc=loc, scale=log_std.exp())
+        expected = policy_kl(run.loss_victim.distribution(seen), mine).mean()
+        value = follow_loss(actor, obs, run.adversary, run.loss_victim)
+        torch.testing.assert_close(value, expected)
+        torch.testing.assert_close(run.follow(actor, obs), 0.5 * expected)
+        value.backward()  # the gradient reaches the intention's actor, not the adversary
+        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in actor.parameters())
+        assert all(p.grad is None for p in run.adversary.net.parameters())
+        opt = torch.optim.Adam(actor.parameters(), lr=1e-2)
+        for _ in range(50):
+            opt.zero_grad()
+            follow_loss(actor, obs, run.adversary, run.loss_victim).backward()
+            opt.step()
+        assert follow_loss(actor, obs, run.adversary, run.loss_victim) < 0.5 * value
+        run.run(show_progress=False)  # end to end: the actor's loss carries the term
+    finally:
+        run.close()
+    logged = [json.loads(line) for line in (tmp_path / "a" / "metrics.jsonl").open()]
+    assert any(row.get("sac/aux_loss", 0) > 0 for row in logged)
+    assert BattleRun(make_scenario(*SCENARIO), _tiny(), tmp_path / "b").follow is None
+    with pytest.raises(BattleError, match="intention_follow must be >= 0"):
+        _tiny(intention_follow=-1.0)
+    for intention in ("expert", "none"):
+        with pytest.raises(BattleError, match="intention_follow"):
+            _tiny(intention_follow=0.1, intention=intention)
+
+
 def test_manipulation_expert_reaches_the_goal() -> None:
     from battle.attacks.intentions import scripted_intention
     from battle.evaluation.evaluate import evaluate_policy

@@ -13,7 +13,8 @@ Per environment step:
 4. *Outer loss* (eqs. 7-9): every ``outer_every`` steps, one Adam step of h_w along the
    meta-gradient through a one-step lookahead of the adversary (skipped without h_w).
 5. *Intention policy*: one SAC update on the learned reward (on the state-entropy reward
-   during unsupervised pre-training).
+   during unsupervised pre-training); with ``intention_follow`` its actor loss also pulls it
+   towards the attacked victim's action (eq. 6's KL, the gradient on the intention).
 
 The adversary and h_w start learning after pre-training, once the intention policy has a
 reward to pursue. Without an intention policy (``intention="none"``, the Table 2 ablation)
@@ -40,6 +41,7 @@ from battle.agents.networks import adam, polyak_
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import training_eval
 from battle.attacks.bilevel import (
+    follow_regulariser,
     inner_update,
     intention_distribution,
     min_critic,
@@ -137,6 +139,12 @@ class BattleRun:
         if config.intention == "expert":
             self.expert = scripted_intention(scenario)
             self.learner.slot_arrays["expert_actions"] = self.expert_actions  # checkpointed
+        self.follow = None
+        """The intention's pull towards the attacked victim (``BattleConfig.intention_follow``)."""
+        if config.intention_follow > 0:
+            self.follow = follow_regulariser(
+                config.intention_follow, self.adversary, self.loss_victim, config.loss_dims
+            )
         self.target_actor = None
         """The Polyak-averaged intention actor the losses aim at (``BattleConfig.target_tau``)."""
         if config.target_tau > 0:
@@ -255,7 +263,10 @@ class BattleRun:
                     done,
                     self.last_delta if self.direct else None,
                 )
-                metrics = self.learner.learn(step, log) if self.learns_intention else {}
+                metrics = {}
+                if self.learns_intention:
+                    follow = self.follow if step > pc.first_query_step else None
+                    metrics = self.learner.learn(step, log, follow)
                 if self.target_actor is not None:
                     polyak_(self.target_actor, self.learner.agent.actor, cfg.target_tau)
                 # 3.-4. inner and outer optimisation of the adversary and h_w

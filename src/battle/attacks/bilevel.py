@@ -13,6 +13,7 @@ import torch
 from battle.agents.networks import TanhGaussianActor
 from battle.agents.sac import SAC
 from battle.attacks.adversary import Adversary
+from battle.attacks.kl import policy_kl
 from battle.attacks.meta import (
     Critic,
     OuterNoise,
@@ -22,6 +23,7 @@ from battle.attacks.meta import (
     meta_gradient,
 )
 from battle.attacks.weighting import WeightNet, normalise_weights
+from battle.preferences.learner import ActorRegulariser
 from battle.victims.base import ActionDistribution, Victim
 
 
@@ -76,6 +78,38 @@ def inner_update(
         total = loss + critic_weight * guide
     adversary.step(total)
     return float(loss.detach())
+
+
+def follow_loss(
+    actor: TanhGaussianActor,
+    obs: torch.Tensor,
+    adversary: Adversary,
+    victim: Victim,
+    dims: Sequence[int] | None = None,
+) -> torch.Tensor:
+    """Eq. 6's divergence seen from the other side: the mean over ``obs`` of
+    ``KL(pi_{victim o alpha}(s) || pi_theta(s))`` with the gradient on the intention's actor.
+
+    The perturbed victim (the adversary's mean, no gradient) is a fixed target here: added to
+    the intention's actor loss (``BattleConfig.intention_follow``) it pulls the intention
+    towards what the attacked victim already does, most where its learned value does not
+    care (for example an actuator the reward ignores).
+    """
+    with torch.no_grad():
+        attacked = victim.distribution(adversary.threat.apply(obs, adversary.delta(obs)))
+    loc, log_std = actor(obs)
+    return policy_kl(attacked, ActionDistribution(loc, log_std.exp(), squashed=True), dims).mean()
+
+
+def follow_regulariser(
+    lam: float, adversary: Adversary, victim: Victim, dims: Sequence[int] | None = None
+) -> ActorRegulariser:
+    """``lam * follow_loss`` as the intention learner's actor regulariser."""
+
+    def regulariser(actor: TanhGaussianActor, obs: torch.Tensor) -> torch.Tensor:
+        return lam * follow_loss(actor, obs, adversary, victim, dims)
+
+    return regulariser
 
 
 def min_critic(intention: SAC) -> Critic:

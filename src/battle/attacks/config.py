@@ -74,6 +74,12 @@ class BattleConfig:
     part of the outer objective (eq. 7) with the intention's critic applied to pi_alpha
     directly: a pull towards actions the intention values where the KL target is not matched
     (see docs/attack.md). Needs a learned or pretrained intention (its critic)."""
+    intention_follow: float = 0.0
+    """0: the intention learns by SAC on the learned reward alone (the paper). lam > 0: its
+    actor loss adds ``lam * KL(pi_{victim o alpha}(s) || pi_theta(s))`` on its SAC batch,
+    eq. 6's divergence with the gradient on the intention, from the adversary's start on:
+    among actions of about equal learned value the intention prefers what the attacked
+    victim can do. Beyond the paper (see docs/attack.md). Needs a learned intention."""
     target_gain: float = 0.0
     """0: the inner loss's target is the intention policy's distribution (the paper). g > 0:
     it is the intention's mean action scaled by g and clipped to [-1, 1], a deterministic
@@ -111,6 +117,13 @@ class BattleConfig:
                     f"{name} > 0 {needs}: intention {self.intention!r} has none "
                     "(use pebble or pretrained)"
                 )
+        if self.intention_follow < 0:
+            raise BattleError(f"intention_follow must be >= 0, got {self.intention_follow}")
+        if self.intention_follow > 0 and self.intention != "pebble":
+            raise BattleError(
+                f"intention_follow > 0 regularises the intention learned in the run: intention "
+                f"{self.intention!r} is not learned here (use pebble)"
+            )
         if not 0 <= self.target_tau <= 1:
             raise BattleError(f"target_tau must be in [0, 1], got {self.target_tau}")
         if self.target_tau > 0 and self.intention != "pebble":

@@ -26,22 +26,29 @@ and the SAC updates of step ``t`` learn on ``r̂ + beta_t * std``.
 The agent may act in a space of its own while r̂ scores the executed action (BATTLE's
 ablation without an intention policy trains its adversary, whose action is a perturbation,
 this way): build the learner with ``agent_act_dim`` and pass ``agent_action`` to ``observe``.
+An owner may also pass ``learn`` an :data:`ActorRegulariser`, a term added to the actor's
+loss on each SAC batch (the learner does not know what it means).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from battle.agents.buffer import ReplayBuffer
+from battle.agents.networks import TanhGaussianActor
 from battle.agents.sac import SAC
 from battle.preferences.pebble import Pebble
 from battle.preferences.pebble_config import PebbleConfig
 from battle.preferences.teachers import Teacher
 from battle.utils.checkpoint import read_json, write_json
 from battle.utils.logging import MetricsLog
+
+ActorRegulariser = Callable[[TanhGaussianActor, torch.Tensor], torch.Tensor]
+"""``(actor, batch_obs) -> loss``: added to the SAC actor's loss on the batch's states."""
 
 
 class IntentionLearner:
@@ -129,9 +136,15 @@ class IntentionLearner:
             self.reward_std[self.buffer.pos] = spread
         self.buffer.add(obs, act, r_hat, next_obs, terminated)
 
-    def update(self, intrinsic: bool = False, bonus: float = 0.0) -> dict[str, float]:
+    def update(
+        self,
+        intrinsic: bool = False,
+        bonus: float = 0.0,
+        regulariser: ActorRegulariser | None = None,
+    ) -> dict[str, float]:
         """One SAC update, once a batch fits: on the state-entropy reward if ``intrinsic``,
-        else on r̂ plus ``bonus`` times the ensemble's spread (RUNE; needs ``explore_bonus``)."""
+        else on r̂ plus ``bonus`` times the ensemble's spread (RUNE; needs ``explore_bonus``);
+        ``regulariser`` joins the actor's loss on the batch's states."""
         batch = self.config.sac.batch_size
         if len(self.buffer) < batch:
             return {}
@@ -147,12 +160,21 @@ class IntentionLearner:
         elif bonus and self.reward_std is not None:
             spread = torch.as_tensor(self.reward_std[idx], device=self.device)
             sample = sample._replace(rew=sample.rew + bonus * spread)
-        return self.agent.update(sample)
+        if regulariser is None:
+            return self.agent.update(sample)
+        batch_obs = sample.obs
+        return self.agent.update(sample, lambda actor: regulariser(actor, batch_obs))
 
-    def learn(self, step: int, log: MetricsLog | None = None) -> dict[str, float]:
+    def learn(
+        self,
+        step: int,
+        log: MetricsLog | None = None,
+        regulariser: ActorRegulariser | None = None,
+    ) -> dict[str, float]:
         """PEBBLE's learning for env step ``step``; returns ``sac/...`` metrics (may be empty).
 
         A query round's ``feedback/...`` and ``reward/...`` metrics go to ``log`` at once.
+        ``regulariser`` joins the actor's loss of the updates on r̂ (not of pre-training).
         """
         cfg, pebble = self.config, self.pebble
         metrics: dict[str, float] = {}
@@ -164,13 +186,13 @@ class IntentionLearner:
             if cfg.unsup_steps > 0:
                 self.agent.reset_critic()
             for _ in range(cfg.reset_updates):
-                metrics = self.update(bonus=cfg.bonus_scale(step))
+                metrics = self.update(bonus=cfg.bonus_scale(step), regulariser=regulariser)
         elif step > pebble.first_query_step:
             self.queried = False if cfg.oracle else pebble.maybe_query(step)
             if self.queried:
                 self.relabel()
             for _ in range(cfg.updates_per_step):
-                metrics = self.update(bonus=cfg.bonus_scale(step))
+                metrics = self.update(bonus=cfg.bonus_scale(step), regulariser=regulariser)
         elif step > cfg.random_steps:
             for _ in range(cfg.updates_per_step):
                 metrics = self.update(intrinsic=True)
