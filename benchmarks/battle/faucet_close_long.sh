@@ -15,14 +15,20 @@
 # Re-running it on the same machine resumes a killed run and skips a finished test.
 # Afterwards: python benchmarks/collect_results.py and
 #   python benchmarks/battle/summarise_evals.py lnv-faucet-close 4 5 6 7 3 8 10 11 12
+#
+# Optional: OVERRIDE (passed to --override) and PREFIX (run folder prefix, default
+# lnv-faucet-close), for example session 44's report seeds of intention_follow:
+#   PREFIX=follow-faucet-close OVERRIDE=intention_follow=0.003 bash $0 22
 set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MUJOCO_GL=egl
 seed=$1
-run=benchmarks/battle/lnv-faucet-close-seed$seed
+run=benchmarks/battle/${PREFIX:-lnv-faucet-close}-seed$seed
+extra=()
+if [[ -n ${OVERRIDE:-} ]]; then extra=(--override "$OVERRIDE"); fi
 bin=$(dirname "$0")/../../.venv/bin
 if [[ ! -f $run/result.json ]]; then
   "$bin/battle" attack --scenario opposite --task faucet-close --preset long --seed "$seed" \
-    --device cpu --no-progress --out "$run"
+    --device cpu --no-progress "${extra[@]}" --out "$run"
 fi
 if [[ ! -f $run/eval30-final.json ]]; then
   "$bin/battle" eval "$run" --episodes 30 --seed 1000 --no-progress \
