@@ -111,6 +111,41 @@ def test_tiny_attack_runs_resumes_and_is_deterministic(tmp_path: Path) -> None:
         train_battle(scenario, replace(config, adversary_lr=1e-2), tmp_path / "a")
 
 
+def test_a_killed_attack_resumes_on_the_uninterrupted_label_schedule(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from battle.preferences.pebble import Pebble
+    from battle.utils.logging import read_metrics
+
+    scenario, config = make_scenario(*SCENARIO), _tiny()
+    train_battle(scenario, config, tmp_path / "whole")
+    original = Pebble.query_round
+
+    def dies_after_the_third_round(self: Pebble, step: int) -> bool:
+        changed = original(self, step)
+        if self.labels.rounds == 3:  # its labels are stored; the last checkpoint is older
+            raise KeyboardInterrupt
+        return changed
+
+    monkeypatch.setattr(Pebble, "query_round", dies_after_the_third_round)
+    with pytest.raises(KeyboardInterrupt):
+        train_battle(scenario, config, tmp_path / "killed")
+    monkeypatch.setattr(Pebble, "query_round", original)
+    resumed = train_battle(scenario, config, tmp_path / "killed")
+
+    def asked(run: Path) -> dict[int, float]:
+        rows = read_metrics(run / "metrics.jsonl")
+        return {int(r["step"]): r["feedback/asked"] for r in rows if "feedback/asked" in r}
+
+    schedule = asked(tmp_path / "whole")
+    assert len(schedule) == 4 and asked(tmp_path / "killed") == schedule
+    replayed = [
+        r for r in read_metrics(tmp_path / "killed" / "metrics.jsonl") if "feedback/replayed" in r
+    ]
+    assert [r["feedback/replayed"] for r in replayed] == [8.0]
+    assert resumed["labels"] == config.pebble.max_feedback
+
+
 @pytest.mark.parametrize(
     "ablation",
     [{"weighting": False}, {"combined": False}, {"intention": "expert"}, {"intention": "none"}],

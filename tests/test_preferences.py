@@ -425,6 +425,49 @@ def test_postponed_round_and_checkpoint_round_trip(tmp_path: Path) -> None:
     other.labels.close()
 
 
+def test_a_resumed_pebble_replays_the_rounds_asked_after_its_checkpoint(tmp_path: Path) -> None:
+    config = pebble_preset("tiny", max_feedback=32, queries_per_round=8)
+    rng = np.random.default_rng(4)
+    pebble = Pebble(3, 2, config, tmp_path, torch.device("cpu"), rng, first_query_step=50)
+
+    def drive(p: Pebble, steps: range) -> list[tuple[int, int, bool]]:
+        rounds = []
+        for step in steps:
+            obs = rng.normal(size=3)
+            p.observe(obs, rng.normal(size=2), float(obs[0]), done=step % 25 == 0)
+            before = len(p.labels)
+            if p.query_due(step):
+                changed = p.maybe_query(step)
+                rounds.append((step, len(p.labels) - before, "feedback/replayed" in p.last_metrics))
+                assert changed  # every round here has labels, so the reward retrains
+        return rounds
+
+    assert drive(pebble, range(1, 120)) == [(50, 8, False), (110, 8, False)]
+    pebble.save(tmp_path / "ckpt")  # a checkpoint at step 119 has seen 16 queries
+    assert drive(pebble, range(120, 240)) == [(170, 8, False), (230, 8, False)]
+    assert pebble.labels.remaining == 0
+    pebble.labels.close()
+
+    # killed at 239, resumed from the checkpoint: the 16 queries asked after it come back at
+    # the schedule's next two rounds instead of training at once, and the teacher is not asked
+    again = Pebble(3, 2, config, tmp_path, torch.device("cpu"), rng, first_query_step=50)
+    assert again.labels.stored == 32 and len(again.labels) == 0  # all hidden until loaded
+    again.load(tmp_path / "ckpt")
+    assert len(again.labels) == 16 and again.labels.hidden == 16
+    assert again.labels.labelled().label.shape == (16,) and again.labels.remaining == 16
+    again.teacher.label = None  # type: ignore[assignment,method-assign]  # must not be asked
+    assert drive(again, range(120, 240)) == [(170, 8, True), (230, 8, True)]
+    assert again.labels.hidden == 0 and again.labels.remaining == 0 and again.trained_on == 32
+    assert again.last_metrics["feedback/round"] == 4.0
+    with pytest.raises(BattleError, match="cannot show 33 queries"):
+        again.labels.hide_after(33)
+    again.labels.hide_after(24)
+    with pytest.raises(BattleError, match="8 stored queries wait for replay"):
+        pairs = select_pairs(again.episodes, 1, 10, rng)
+        again.labels.append(pairs, np.ones(1), 300)
+    again.labels.close()
+
+
 def test_train_intention_tiny_run_and_resume(tmp_path: Path) -> None:
     scenario = make_scenario("opposite", "faucet-close")
     config = PEBBLE_PRESETS["tiny"]
@@ -472,7 +515,7 @@ def test_a_crash_loses_no_label(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
         train_intention(scenario, config, tmp_path)
     monkeypatch.setattr(RewardEnsemble, "train", original)
     summary = train_intention(scenario, config, tmp_path)
-    # the checkpoint (step 200) saw 16 labels; the store kept all 24 and the model retrains
+    # the checkpoint (step 200) saw 16 labels; the store kept all 24, round 3 replays on schedule
     assert summary["resumed_from_step"] == 200 and summary["labels_reloaded"] == 24
     assert summary["queries"] == 32 and summary["labelled"] == 32 and summary["rounds"] == 4
     state = json.loads((tmp_path / "checkpoint" / "pebble_state.json").read_text())

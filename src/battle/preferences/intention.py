@@ -20,8 +20,10 @@ Resume (``train_intention`` on a folder that already holds a run) restores:
 * from the last checkpoint, if any: the env step, SAC's actor, critics, target critics,
   temperature and update count, the reward ensemble's weights, the query pool (the last
   ``max_episodes`` completed episodes), the state-entropy running statistics, the episode
-  numbering and a postponed round; if the store holds labels the checkpointed reward model
-  has not seen (or there is no checkpoint), the reward model is first trained on all labels.
+  numbering and a postponed round. Queries asked after the checkpoint (or all of them, with
+  no checkpoint) are replayed: each stored round stands in, in order, for the next round the
+  schedule asks, so the label schedule is the uninterrupted run's and no teacher is asked
+  twice (checkpoints older than this rule show every stored label and retrain at once).
 
 It also restores the replay buffer (checkpoints written before it was saved resume with an
 empty one), but not the unfinished episode, optimiser states (Adam starts fresh) or

@@ -8,6 +8,13 @@ answers, so a crash loses no label, and re-opening the folder reloads them all.
 
 Budget: every query *asked* counts, labelled or skipped (B-Pref's ``total_feedback``), so
 ``len(store) <= budget`` always holds exactly; training uses the labelled rows only.
+
+Replay: a resumed run shows only the queries its checkpoint had seen
+(:meth:`LabelStore.hide_after`); the rounds asked after it stay hidden and come back one round
+at a time (:meth:`LabelStore.reveal_round`) where the schedule asks its next rounds, so a killed run
+keeps an uninterrupted run's label schedule and no teacher is asked twice. Counts, the budget
+left and :meth:`LabelStore.labelled` see the shown queries only; :meth:`LabelStore.records`
+sees every one.
 """
 
 from __future__ import annotations
@@ -102,16 +109,53 @@ class LabelStore:
                 f"label store {self.path} holds segments of shape {json.loads(row[0])}, "
                 f"this run needs {self.shape}"
             )
-        self._asked = self._count("SELECT COUNT(*) FROM queries")
-        self._labelled = self._count("SELECT COUNT(*) FROM queries WHERE label IS NOT NULL")
-        self._rounds = self._count("SELECT COALESCE(MAX(round) + 1, 0) FROM queries")
+        self.stored = self._count("SELECT COUNT(*) FROM queries")
+        """Every query in the store, shown or hidden."""
+        self._shown_to = self._count("SELECT COALESCE(MAX(id), 0) FROM queries")
+        self._recount()
+
+    def _count(self, sql: str, *args: int) -> int:
+        return int(self._db.execute(sql, args).fetchone()[0])
+
+    def _recount(self) -> None:
+        """Counts over the shown queries (ids up to ``_shown_to``)."""
+        shown = "FROM queries WHERE id <= ?"
+        self._asked = self._count(f"SELECT COUNT(*) {shown}", self._shown_to)
+        self._labelled = self._count(
+            f"SELECT COUNT(*) {shown} AND label IS NOT NULL", self._shown_to
+        )
+        self._rounds = self._count(f"SELECT COALESCE(MAX(round) + 1, 0) {shown}", self._shown_to)
         self._cache: LabelledPairs | None = None
 
-    def _count(self, sql: str) -> int:
-        return int(self._db.execute(sql).fetchone()[0])
+    def hide_after(self, asked: int) -> None:
+        """Show only the first ``asked`` queries (a checkpoint's); the rest wait for replay."""
+        if not 0 <= asked <= self.stored:
+            raise BattleError(f"cannot show {asked} queries of the {self.stored} stored")
+        row = self._db.execute(
+            "SELECT id FROM queries ORDER BY id LIMIT 1 OFFSET ?", (asked - 1,)
+        ).fetchone()
+        self._shown_to = int(row[0]) if asked > 0 and row is not None else 0
+        self._recount()
+
+    @property
+    def hidden(self) -> int:
+        """Stored queries not shown yet (asked after the checkpoint a run resumed from)."""
+        return self.stored - self._asked
+
+    def reveal_round(self) -> int:
+        """Show the next hidden round; returns its number of queries (0 when none is hidden)."""
+        row = self._db.execute(
+            "SELECT round FROM queries WHERE id > ? ORDER BY id LIMIT 1", (self._shown_to,)
+        ).fetchone()
+        if row is None:
+            return 0
+        before = self._asked
+        self._shown_to = self._count("SELECT MAX(id) FROM queries WHERE round = ?", int(row[0]))
+        self._recount()
+        return self._asked - before
 
     def __len__(self) -> int:
-        """Queries asked so far (labelled or skipped): what the budget counts."""
+        """Queries asked so far (labelled or skipped, shown): what the budget counts."""
         return self._asked
 
     @property
@@ -131,6 +175,8 @@ class LabelStore:
 
     def append(self, pairs: SegmentPairs, labels: np.ndarray, step: int) -> None:
         """Record one round of queries and labels (NaN = skipped), committed at once."""
+        if self.hidden:
+            raise BattleError(f"{self.hidden} stored queries wait for replay: reveal them first")
         labels = np.asarray(labels, dtype=np.float64).reshape(-1)
         n = len(pairs)
         if labels.shape[0] != n:
@@ -177,10 +223,9 @@ class LabelStore:
                 "ret0, ret1, label) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 rows,
             )
-        self._asked += n
-        self._labelled += int(np.sum(~np.isnan(labels)))
-        self._rounds += 1
-        self._cache = None
+        self.stored += n
+        self._shown_to = self._count("SELECT MAX(id) FROM queries")
+        self._recount()
 
     def next_episode(self) -> int:
         """One more than the largest episode number any stored segment names (0 if none)."""
@@ -189,12 +234,13 @@ class LabelStore:
         return max(numbers, default=-1) + 1
 
     def labelled(self) -> LabelledPairs:
-        """Every labelled query, in the order asked."""
+        """Every shown labelled query, in the order asked."""
         if self._cache is None:
             k, d_obs, d_act = self.shape["segment"], self.shape["obs_dim"], self.shape["act_dim"]
             rows = self._db.execute(
                 "SELECT obs0, act0, obs1, act1, label FROM queries "
-                "WHERE label IS NOT NULL ORDER BY id"
+                "WHERE label IS NOT NULL AND id <= ? ORDER BY id",
+                (self._shown_to,),
             ).fetchall()
 
             def arrays(col: int, d: int) -> np.ndarray:

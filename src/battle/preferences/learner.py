@@ -85,7 +85,7 @@ class IntentionLearner:
         if config.explore_bonus > 0:
             self.reward_std = np.zeros(self.buffer.capacity, np.float32)
             self.slot_arrays["reward_std"] = self.reward_std
-        self.labels_reloaded = len(self.pebble.labels)
+        self.labels_reloaded = self.pebble.labels.stored
         """Queries found in the run folder's label store when the learner was built."""
         self.queried = False
         """Whether the last :meth:`learn` ran a query round (the reward changed)."""
@@ -209,7 +209,7 @@ class IntentionLearner:
         write_json(folder / self.STATE_FILE, {"sac_updates": self.agent.updates})
 
     def load(self, folder: Path) -> None:
-        """Read what :meth:`save` wrote; labels newer than it are trained on at the next step.
+        """Read what :meth:`save` wrote; labels asked after it replay on the query schedule.
 
         Checkpoints written before the buffer was saved resume with an empty buffer.
         """

@@ -19,7 +19,9 @@ policy: the regular rounds of a short run are all asked early). The first
 round (no labels yet) is uniform; later rounds use ``selection``. After each round the
 reward ensemble retrains on every label so far, continuing from its current weights.
 A round that falls due before any stored episode is as long as a segment is postponed
-(``pending``) and runs at the first step one is.
+(``pending``) and runs at the first step one is. On resume the label store shows the queries
+the checkpoint had seen; each round stored after it is replayed, in order, where the schedule
+asks its next rounds (no teacher is asked twice and the schedule stays the uninterrupted one).
 """
 
 from __future__ import annotations
@@ -94,6 +96,7 @@ class Pebble:
         )
         # Segment names stay unique across resumes: number new episodes after stored ones.
         self.episodes.completed = self.labels.next_episode()
+        self.labels.hide_after(0)  # stored rounds replay on schedule; load shows a checkpoint's
         self.trained_on = 0
         """Labelled queries the reward model was last trained on (0: untrained)."""
         self.entropy_stats = RunningMeanStd()
@@ -153,14 +156,19 @@ class Pebble:
         else:
             since = step - self.first_query_step
             on_schedule = since >= 0 and since % cfg.feedback_every == 0
-        return (on_schedule or self.pending) and self.available(step) > 0
+        waiting = self.labels.hidden > 0 or self.available(step) > 0
+        return (on_schedule or self.pending) and waiting
 
     def maybe_query(self, step: int) -> bool:
         """Run a query round if one is due; True when the reward model changed."""
         return self.query_round(step) if self.query_due(step) else False
 
     def query_round(self, step: int) -> bool:
-        """Select, label, store, retrain now; True when the reward model changed."""
+        """Select, label, store, retrain now; True when the reward model changed.
+
+        With stored rounds waiting (a resumed run), the next one stands in for this round."""
+        if self.labels.hidden:
+            return self.replay_round()
         cfg = self.config
         n = min(cfg.queries_per_round, self.available(step))
         if n == 0:
@@ -198,6 +206,22 @@ class Pebble:
         self.last_metrics.update(self.train_reward())
         return True
 
+    def replay_round(self) -> bool:
+        """Show the next stored round (asked after the checkpoint); retrain if it has labels."""
+        before = self.labels.num_labelled
+        replayed = self.labels.reveal_round()
+        self.pending = False
+        self.last_metrics = {
+            "feedback/round": float(self.labels.rounds),
+            "feedback/asked": float(len(self.labels)),
+            "feedback/labelled": float(self.labels.num_labelled),
+            "feedback/replayed": float(replayed),
+        }
+        if self.labels.num_labelled == before:
+            return False
+        self.last_metrics.update(self.train_reward())
+        return True
+
     def train_reward(self) -> dict[str, float]:
         """Train the reward model on every stored label (one PEBBLE round)."""
         data = self.labels.labelled()
@@ -217,6 +241,7 @@ class Pebble:
             "entropy_stats": self.entropy_stats.state_dict(),
             "episodes_completed": self.episodes.completed,
             "pending": self.pending,
+            "asked": len(self.labels),
         }
         write_json(folder / self.STATE_FILE, state)
 
@@ -227,6 +252,8 @@ class Pebble:
         self.trained_on = int(state["trained_on"])
         self.entropy_stats.load_state_dict(state["entropy_stats"])
         self.pending = bool(state.get("pending", False))
+        # older checkpoints did not record it: show every stored query (trained at once)
+        self.labels.hide_after(min(int(state.get("asked", self.labels.stored)), self.labels.stored))
         if (folder / self.EPISODES_FILE).is_file():
             self.episodes.load(folder / self.EPISODES_FILE)
         self.episodes.completed = max(self.episodes.completed, int(state["episodes_completed"]))
