@@ -195,9 +195,7 @@ class Pebble:
         self.labels.append(pairs, labels, step)
         answered = int(np.sum(~np.isnan(labels)))
         self.last_metrics = {
-            "feedback/round": float(self.labels.rounds),
-            "feedback/asked": float(len(self.labels)),
-            "feedback/labelled": float(self.labels.num_labelled),
+            **self.label_counts(),
             "feedback/answered_this_round": float(answered),
             "feedback/ties_this_round": float(np.sum(labels == 0.5)),
         }
@@ -211,16 +209,19 @@ class Pebble:
         before = self.labels.num_labelled
         replayed = self.labels.reveal_round()
         self.pending = False
-        self.last_metrics = {
-            "feedback/round": float(self.labels.rounds),
-            "feedback/asked": float(len(self.labels)),
-            "feedback/labelled": float(self.labels.num_labelled),
-            "feedback/replayed": float(replayed),
-        }
+        self.last_metrics = {**self.label_counts(), "feedback/replayed": float(replayed)}
         if self.labels.num_labelled == before:
             return False
         self.last_metrics.update(self.train_reward())
         return True
+
+    def label_counts(self) -> dict[str, float]:
+        """The store's round, asked and labelled counts, as ``feedback/...`` metrics."""
+        return {
+            "feedback/round": float(self.labels.rounds),
+            "feedback/asked": float(len(self.labels)),
+            "feedback/labelled": float(self.labels.num_labelled),
+        }
 
     def train_reward(self) -> dict[str, float]:
         """Train the reward model on every stored label (one PEBBLE round)."""
