@@ -50,7 +50,7 @@ from battle.attacks.bilevel import (
     state_weights,
 )
 from battle.attacks.config import BattleConfig, battle_preset, check_loss_dims
-from battle.attacks.intentions import load_pretrained, scripted_intention
+from battle.attacks.intentions import distil_victim, load_pretrained, scripted_intention
 from battle.attacks.training import train_and_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario, space_dims
@@ -226,6 +226,17 @@ class BattleRun:
             )
         return metrics
 
+    def warm_start(self) -> dict[str, float]:
+        """``intention_init='victim'``: the intention's actor (and its average) copy the victim."""
+        actor, buffer = self.learner.agent.actor, self.learner.buffer
+        states = torch.as_tensor(buffer.obs[: len(buffer)], device=self.device)
+        batch = min(self.config.adversary_batch, len(buffer))
+        steps = self.config.intention_init_steps
+        before, after = distil_victim(actor, self.victim, states, steps, batch, self.generator)
+        if self.target_actor is not None:
+            self.target_actor.load_state_dict(actor.state_dict())
+        return {"intention/init_mse_before": before, "intention/init_mse_after": after}
+
     def target(self, obs: torch.Tensor, idx: np.ndarray) -> ActionDistribution:
         """The intention policy's action distribution at replay states ``idx``."""
         if self.expert is None:
@@ -267,6 +278,8 @@ class BattleRun:
                 if self.learns_intention:
                     follow = self.follow if step > pc.first_query_step else None
                     metrics = self.learner.learn(step, log, follow)
+                    if step == pc.first_query_step and cfg.intention_init == "victim":
+                        log.write(step, **self.warm_start())
                 if self.target_actor is not None:
                     polyak_(self.target_actor, self.learner.agent.actor, cfg.target_tau)
                 # 3.-4. inner and outer optimisation of the adversary and h_w

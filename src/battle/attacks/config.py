@@ -80,6 +80,15 @@ class BattleConfig:
     eq. 6's divergence with the gradient on the intention, from the adversary's start on:
     among actions of about equal learned value the intention prefers what the attacked
     victim can do. Beyond the paper (see docs/attack.md). Needs a learned intention."""
+    intention_init: str = "scratch"
+    """scratch: the intention SAC starts from its own state-entropy pre-training (the paper).
+    victim: right after the first query round (pre-training, the first reward fit and
+    PEBBLE's critic reset), its actor's mean action is regressed on the clean victim's
+    deterministic action over the replay states (``intention_init_steps`` Adam steps), so
+    the intention starts from what the victim does, gripper included, and explores from
+    there. Beyond the paper (see docs/attack.md). Needs a learned intention."""
+    intention_init_steps: int = 2000
+    """Adam steps (batch ``adversary_batch``, lr 1e-3) of the warm start (intention_init=victim)."""
     target_gain: float = 0.0
     """0: the inner loss's target is the intention policy's distribution (the paper). g > 0:
     it is the intention's mean action scaled by g and clipped to [-1, 1], a deterministic
@@ -124,6 +133,7 @@ class BattleConfig:
                 f"intention_follow > 0 regularises the intention learned in the run: intention "
                 f"{self.intention!r} is not learned here (use pebble)"
             )
+        self._check_init()
         if not 0 <= self.target_tau <= 1:
             raise BattleError(f"target_tau must be in [0, 1], got {self.target_tau}")
         if self.target_tau > 0 and self.intention != "pebble":
@@ -140,6 +150,19 @@ class BattleConfig:
             raise BattleError(f"unknown intention {self.intention!r}; valid: {', '.join(valid)}")
         if (self.intention == "pretrained") != bool(self.intention_run):
             raise BattleError("intention_run is needed with, and only with, intention='pretrained'")
+
+    def _check_init(self) -> None:
+        if self.intention_init not in ("scratch", "victim"):
+            raise BattleError(
+                f"unknown intention_init {self.intention_init!r}; valid: scratch, victim"
+            )
+        if self.intention_init == "victim" and self.intention != "pebble":
+            raise BattleError(
+                f"intention_init='victim' warm-starts the intention learned in the run: "
+                f"intention {self.intention!r} is not learned here (use pebble)"
+            )
+        if self.intention_init_steps < 1:
+            raise BattleError(f"intention_init_steps must be >= 1, got {self.intention_init_steps}")
 
     def adversary_shape(self) -> tuple[tuple[int, ...], tuple[float, float]]:
         """Hidden widths and log-std bounds of pi_alpha (the SAC actor's without intention)."""

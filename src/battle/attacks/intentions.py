@@ -1,8 +1,9 @@
-"""Given intention policies: a scripted expert of the target, or a pretrained PbRL policy.
+"""Given intention policies (a scripted expert of the target, a pretrained PbRL policy) and
+the warm start of a learned one from the victim.
 
 Analysis options of the BATTLE attack (``BattleConfig.intention`` ``expert`` and
 ``pretrained``) that separate what the adversary can reach from what preference learning
-delivers in the same run.
+delivers in the same run; ``BattleConfig.intention_init`` ``victim`` (:func:`distil_victim`).
 """
 
 from __future__ import annotations
@@ -11,11 +12,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
+from battle.agents.networks import TanhGaussianActor, adam
 from battle.envs.scenarios import Scenario
 from battle.errors import BattleError
 from battle.preferences.learner import IntentionLearner
 from battle.utils.runs import latest_checkpoint
+from battle.victims import Victim
 
 
 def scripted_intention(scenario: Scenario) -> Any:
@@ -76,6 +80,39 @@ def load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str)
         )
     learner.agent.load(ckpt)
     return int(read_json(folder / "summary.json")["labelled"])
+
+
+def distil_victim(
+    actor: TanhGaussianActor,
+    victim: Victim,
+    states: torch.Tensor,
+    steps: int,
+    batch: int,
+    generator: torch.Generator,
+    lr: float = 1e-3,
+) -> tuple[float, float]:
+    """Regress ``actor``'s mean action ``tanh(loc(s))`` on ``victim(s)`` over ``states``.
+
+    ``steps`` Adam steps on the mean squared error of random batches of ``states`` (the
+    log-std head moves only through the shared trunk). Returns the error over all of
+    ``states`` before and after.
+    """
+    with torch.no_grad():
+        aims = victim(states)
+
+    def error() -> float:
+        with torch.no_grad():
+            return float(((actor.deterministic(states) - aims) ** 2).mean())
+
+    before = error()
+    opt = adam(actor.parameters(), lr)
+    for _ in range(steps):
+        idx = torch.randint(0, len(states), (batch,), generator=generator, device=states.device)
+        loss = ((actor.deterministic(states[idx]) - aims[idx]) ** 2).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    return before, error()
 
 
 def jsonable(value: Any) -> Any:
