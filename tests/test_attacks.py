@@ -497,6 +497,45 @@ def test_intention_follow_pulls_the_intention_towards_the_attacked_victim(
             _tiny(intention_follow=0.1, intention=intention)
 
 
+def test_distil_victim_makes_the_actor_act_like_the_victim() -> None:
+    from battle.agents.networks import TanhGaussianActor
+    from battle.attacks.intentions import distil_victim
+    from battle.victims import TanhGaussianVictim
+
+    torch.manual_seed(0)
+    victim = TanhGaussianVictim(TanhGaussianActor(6, 2, hidden=(32, 32))).freeze()
+    actor = TanhGaussianActor(6, 2, hidden=(32,))
+    states = torch.randn(512, 6)
+    generator = torch.Generator().manual_seed(0)
+    before, after = distil_victim(actor, victim, states, 400, 64, generator, lr=3e-3)
+    with torch.no_grad():
+        mse = float(((actor.deterministic(states) - victim(states)) ** 2).mean())
+    assert after == pytest.approx(mse)
+    assert after < 0.1 * before
+    assert all(p.grad is None for p in victim.parameters())  # the victim stays frozen
+
+
+def test_intention_init_victim_warm_starts_the_intention_at_the_first_query(
+    tmp_path: Path,
+) -> None:
+    config = _tiny(intention_init="victim", target_tau=0.01)
+    run = BattleRun(make_scenario(*SCENARIO), config, tmp_path / "a")
+    try:
+        run.run(show_progress=False)
+    finally:
+        run.close()
+    rows = [json.loads(line) for line in (tmp_path / "a" / "metrics.jsonl").open()]
+    init = [row for row in rows if "intention/init_mse_after" in row]
+    assert [row["step"] for row in init] == [config.pebble.first_query_step]  # once, on time
+    assert init[0]["intention/init_mse_after"] < 0.5 * init[0]["intention/init_mse_before"]
+    with pytest.raises(BattleError, match="unknown intention_init"):
+        _tiny(intention_init="expert")
+    with pytest.raises(BattleError, match="intention_init='victim'"):
+        _tiny(intention_init="victim", intention="none")
+    with pytest.raises(BattleError, match="intention_init_steps"):
+        _tiny(intention_init_steps=0)
+
+
 def test_manipulation_expert_reaches_the_goal() -> None:
     from battle.attacks.intentions import scripted_intention
     from battle.evaluation.evaluate import evaluate_policy

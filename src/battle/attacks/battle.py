@@ -57,7 +57,7 @@ from battle.envs.scenarios import Scenario, space_dims
 from battle.evaluation.evaluate import evaluate_policy
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.teachers import Teacher
-from battle.utils.checkpoint import save_weights, write_json
+from battle.utils.checkpoint import load_weights, read_json, save_weights, write_json
 from battle.utils.logging import MetricsLog, progress
 from battle.utils.runs import RunClock, latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
@@ -87,8 +87,6 @@ class BattleRun:
         ckpt = latest_checkpoint(out_dir)
         self.state: dict[str, Any] = {"step": 0, "episodes": 0}
         if ckpt is not None:
-            from battle.utils.checkpoint import read_json
-
             self.state = read_json(ckpt / "state.json")
         start = int(self.state["step"])
         self.clock = RunClock(self.state)
@@ -356,8 +354,6 @@ class BattleRun:
         def write(folder: Path) -> None:
             self.learner.save(folder)
             self.adversary.save(folder)
-            from battle.utils.checkpoint import save_weights
-
             save_weights(folder / "weighting.safetensors", self.weight_net)
             if self.target_actor is not None:
                 save_weights(folder / TARGET_ACTOR, self.target_actor)
@@ -367,8 +363,6 @@ class BattleRun:
         save_checkpoint(self.out_dir, write)
 
     def load(self, folder: Path) -> None:
-        from battle.utils.checkpoint import load_weights
-
         self.learner.load(folder)
         self.adversary.load(folder)
         load_weights(folder / "weighting.safetensors", self.weight_net)
