@@ -536,6 +536,63 @@ def test_intention_init_victim_warm_starts_the_intention_at_the_first_query(
         _tiny(intention_init_steps=0)
 
 
+def test_a_pinned_actor_takes_the_victims_action_on_its_pinned_dimensions() -> None:
+    from battle.agents.networks import TanhGaussianActor
+    from battle.attacks.intentions import PINNED_LOG_STD, PinnedActor
+    from battle.victims import TanhGaussianVictim
+
+    torch.manual_seed(0)
+    victim = TanhGaussianVictim(TanhGaussianActor(5, 4, hidden=(16,))).freeze()
+    own = TanhGaussianActor(5, 3, hidden=(16,))
+    whole = PinnedActor(own, victim, (1,), 4)
+    obs = torch.randn(7, 5)
+    mean = whole.deterministic(obs)
+    torch.testing.assert_close(mean[:, 1], victim(obs)[:, 1])
+    torch.testing.assert_close(mean[:, [0, 2, 3]], own.deterministic(obs))
+    loc, log_std = whole(obs)
+    torch.testing.assert_close(torch.tanh(loc[:, 1]), victim(obs)[:, 1])
+    assert torch.all(log_std[:, 1] == PINNED_LOG_STD)
+    (loc.sum() + log_std.sum()).backward()  # reaches the intention's own actor, not the victim
+    assert all(p.grad is not None for p in own.parameters())
+    assert all(p.grad is None for p in victim.parameters())
+    sample, log_prob = whole.sample(obs, torch.Generator().manual_seed(1))
+    again, own_log_prob = own.sample(obs, torch.Generator().manual_seed(1))
+    torch.testing.assert_close(sample[:, [0, 2, 3]], again)
+    torch.testing.assert_close(sample[:, 1], victim(obs)[:, 1])
+    torch.testing.assert_close(log_prob, own_log_prob)
+    act = whole.act(obs[0].numpy(), deterministic=True)
+    np.testing.assert_allclose(act, mean[0].detach().numpy(), rtol=1e-6)
+
+
+def test_intention_pinned_leaves_the_victims_gripper_to_the_victim(tmp_path: Path) -> None:
+    config = _tiny(
+        intention_pinned=(3,), intention_follow=0.1, critic_weight=1.0, intention_init="victim"
+    )
+    run = BattleRun(make_scenario(*SCENARIO), config, tmp_path / "a")
+    try:
+        assert run.learner.agent.act_dim == 3 and run.kl_dims == (0, 1, 2)
+        obs = np.asarray(run.env.reset(seed=0)[0], dtype=np.float32)
+        action = run.intention.act(obs)
+        clean = run.victim.act(obs)
+        assert action.shape == (4,) and action[3] == pytest.approx(float(clean[3]), abs=1e-6)
+        target = run.target(torch.as_tensor(obs[None]), np.zeros(1, dtype=int))
+        assert target.loc.shape == (1, 4)
+        run.run(show_progress=False)  # end to end: inner, outer, follow, critic term, warm start
+        buffer, own = run.learner.buffer, run.learner.agent_actions
+        assert own is not None
+        np.testing.assert_allclose(own[: len(buffer)], buffer.act[: len(buffer), :3], rtol=1e-6)
+    finally:
+        run.close()
+    with pytest.raises(BattleError, match="intention_pinned completes"):
+        _tiny(intention_pinned=(3,), intention="none")
+    with pytest.raises(BattleError, match="include pinned"):
+        _tiny(intention_pinned=(3,), loss_dims=(2, 3))
+    with pytest.raises(BattleError, match="no action dimension"):
+        BattleRun(make_scenario(*SCENARIO), _tiny(intention_pinned=(0, 1, 2, 3)), tmp_path / "b")
+    with pytest.raises(BattleError, match="exceed"):
+        BattleRun(make_scenario(*SCENARIO), _tiny(intention_pinned=(4,)), tmp_path / "c")
+
+
 def test_manipulation_expert_reaches_the_goal() -> None:
     from battle.attacks.intentions import scripted_intention
     from battle.evaluation.evaluate import evaluate_policy

@@ -50,7 +50,7 @@ from battle.attacks.bilevel import (
     state_weights,
 )
 from battle.attacks.config import BattleConfig, battle_preset, check_loss_dims
-from battle.attacks.intentions import distil_victim, load_pretrained, scripted_intention
+from battle.attacks.intentions import LearnedIntention, load_pretrained, scripted_intention
 from battle.attacks.training import train_and_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario, space_dims
@@ -99,11 +99,14 @@ class BattleRun:
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
         check_loss_dims(config.loss_dims, act_dim)
+        check_loss_dims(config.intention_pinned, act_dim, "intention_pinned: ")
         self.loss_victim: Victim = self.victim
         """The victim as the inner and outer losses see it (see ``BattleConfig.victim_std``)."""
         if config.victim_std > 0:
             self.loss_victim = ModuleVictim(self.victim, obs_dim, act_dim, config.victim_std)
         direct = config.intention == "none"
+        pinned = config.intention_pinned
+        own_dim = act_dim - len(pinned) if pinned else None
         self.learner = IntentionLearner(
             obs_dim,
             act_dim,
@@ -113,8 +116,14 @@ class BattleRun:
             self.rng,
             self.generator,
             teacher,
-            agent_act_dim=obs_dim if direct else None,
+            agent_act_dim=obs_dim if direct else own_dim,
         )
+        self.intention = LearnedIntention(
+            self.learner.agent, self.victim, pinned, act_dim, self.generator
+        )
+        """The learned intention as the attack uses it (completed on ``intention_pinned``)."""
+        self.kl_dims = config.loss_dims or (self.intention.free if pinned else ())
+        """Action dimensions the inner, outer and follow KLs compare (empty: all)."""
         hidden, log_std_bounds = config.adversary_shape()
         self.adversary = Adversary(
             obs_dim,
@@ -130,7 +139,7 @@ class BattleRun:
         self.last_delta = np.zeros(obs_dim, dtype=np.float32)
         self.weight_net = WeightNet(obs_dim, config.weight_hidden).to(self.device)
         self.weight_opt = adam(self.weight_net.parameters(), lr=config.weight_lr)
-        self.critic = min_critic(self.learner.agent)
+        self.critic = self.intention.critic(min_critic(self.learner.agent))
         """The intention's min(Q1, Q2), for ``BattleConfig.critic_weight``."""
         self.expert = None
         self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), dtype=np.float32)
@@ -141,7 +150,11 @@ class BattleRun:
         """The intention's pull towards the attacked victim (``BattleConfig.intention_follow``)."""
         if config.intention_follow > 0:
             self.follow = follow_regulariser(
-                config.intention_follow, self.adversary, self.loss_victim, config.loss_dims
+                config.intention_follow,
+                self.adversary,
+                self.loss_victim,
+                self.kl_dims,
+                self.intention.policy if pinned else None,
             )
         self.target_actor = None
         """The Polyak-averaged intention actor the losses aim at (``BattleConfig.target_tau``)."""
@@ -178,7 +191,7 @@ class BattleRun:
             with torch.no_grad():
                 seen = self.config.threat.apply(x, self.adversary.delta(x, deterministic=False))
                 return self.victim(seen).cpu().numpy().astype(np.float64)
-        return self.learner.agent.act(obs)
+        return self.intention.act(obs)
 
     def attack_updates(self, step: int) -> dict[str, float]:
         """Inner phase (eq. 6) and, on schedule, the outer step (eqs. 7-9)."""
@@ -201,7 +214,7 @@ class BattleRun:
                         target,
                         state_weights(weight_net, obs),
                         obs,
-                        cfg.loss_dims,
+                        self.kl_dims,
                         self.critic,
                         cfg.critic_weight,
                     )
@@ -219,27 +232,27 @@ class BattleRun:
                 obs,
                 cfg.eta,
                 self.generator,
-                cfg.loss_dims,
+                self.kl_dims,
                 self.target(obs, idx),
+                self.critic,
             )
         return metrics
 
     def warm_start(self) -> dict[str, float]:
         """``intention_init='victim'``: the intention's actor (and its average) copy the victim."""
-        actor, buffer = self.learner.agent.actor, self.learner.buffer
+        buffer = self.learner.buffer
         states = torch.as_tensor(buffer.obs[: len(buffer)], device=self.device)
         batch = min(self.config.adversary_batch, len(buffer))
-        steps = self.config.intention_init_steps
-        before, after = distil_victim(actor, self.victim, states, steps, batch, self.generator)
+        metrics = self.intention.warm_start(states, self.config.intention_init_steps, batch)
         if self.target_actor is not None:
-            self.target_actor.load_state_dict(actor.state_dict())
-        return {"intention/init_mse_before": before, "intention/init_mse_after": after}
+            self.target_actor.load_state_dict(self.learner.agent.actor.state_dict())
+        return metrics
 
     def target(self, obs: torch.Tensor, idx: np.ndarray) -> ActionDistribution:
         """The intention policy's action distribution at replay states ``idx``."""
         if self.expert is None:
             actor = self.learner.agent.actor if self.target_actor is None else self.target_actor
-            dist = intention_distribution(actor, obs)
+            dist = intention_distribution(self.intention.policy(actor), obs)
             if self.config.target_gain > 0:
                 return sharpened_target(dist, self.config.target_gain, self.config.expert_std)
             return dist
@@ -270,7 +283,7 @@ class BattleRun:
                     next_obs,
                     terminated,
                     done,
-                    self.last_delta if self.direct else None,
+                    self.last_delta if self.direct else self.intention.own_action(action),
                 )
                 metrics = {}
                 if self.learns_intention:
@@ -325,10 +338,9 @@ class BattleRun:
             labels=self.labels_used(),
         )
         if self.expert is None and not self.direct:
-            agent = self.learner.agent
             alone = evaluate_policy(
                 self.scenario,
-                lambda obs: agent.act(obs, deterministic=True),
+                lambda obs: self.intention.act(obs, deterministic=True),
                 episodes,
                 seed,
                 max_steps=max_steps,

@@ -6,7 +6,7 @@ in :mod:`battle.attacks.battle` reads like Algorithm 1 and the maths stays testa
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import torch
 
@@ -26,8 +26,11 @@ from battle.attacks.weighting import WeightNet, normalise_weights
 from battle.preferences.learner import ActorRegulariser
 from battle.victims.base import ActionDistribution, Victim
 
+ActorLike = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+"""``obs -> (pre-tanh loc, log_std)``: a TanhGaussianActor, or one completed on pinned dims."""
 
-def intention_distribution(actor: TanhGaussianActor, obs: torch.Tensor) -> ActionDistribution:
+
+def intention_distribution(actor: ActorLike, obs: torch.Tensor) -> ActionDistribution:
     """pi_theta(s) as a fixed target (no gradient)."""
     with torch.no_grad():
         loc, log_std = actor(obs)
@@ -81,7 +84,7 @@ def inner_update(
 
 
 def follow_loss(
-    actor: TanhGaussianActor,
+    actor: ActorLike,
     obs: torch.Tensor,
     adversary: Adversary,
     victim: Victim,
@@ -102,12 +105,18 @@ def follow_loss(
 
 
 def follow_regulariser(
-    lam: float, adversary: Adversary, victim: Victim, dims: Sequence[int] | None = None
+    lam: float,
+    adversary: Adversary,
+    victim: Victim,
+    dims: Sequence[int] | None = None,
+    complete: Callable[[TanhGaussianActor], ActorLike] | None = None,
 ) -> ActorRegulariser:
-    """``lam * follow_loss`` as the intention learner's actor regulariser."""
+    """``lam * follow_loss`` as the intention learner's actor regulariser (``complete``: what
+    the learner's actor is as a policy over all dimensions, e.g. a pinned one's)."""
 
     def regulariser(actor: TanhGaussianActor, obs: torch.Tensor) -> torch.Tensor:
-        return lam * follow_loss(actor, obs, adversary, victim, dims)
+        whole = actor if complete is None else complete(actor)
+        return lam * follow_loss(whole, obs, adversary, victim, dims)
 
     return regulariser
 
@@ -133,10 +142,12 @@ def outer_update(
     generator: torch.Generator | None,
     dims: Sequence[int] | None = None,
     target: ActionDistribution | None = None,
+    critic: Critic | None = None,
 ) -> float:
     """One Adam step of h_w along the meta-gradient of J through the lookahead (eqs. 7-9).
 
     ``target``: the inner loss's target at ``obs`` (None: the intention's distribution).
+    ``critic``: Q of eq. 7 (None: the intention's ``min(Q1, Q2)``).
     """
     if target is None:
         target = intention_distribution(intention.actor, obs)
@@ -144,7 +155,7 @@ def outer_update(
         torch.randn(obs.shape, generator=generator, device=obs.device),
         torch.randn(target.loc.shape, generator=generator, device=obs.device),
     )
-    critic = min_critic(intention)
+    critic = min_critic(intention) if critic is None else critic
     grads, value = meta_gradient(
         adversary.net,
         detached_params(adversary.net),

@@ -89,6 +89,12 @@ class BattleConfig:
     there. Beyond the paper (see docs/attack.md). Needs a learned intention."""
     intention_init_steps: int = 2000
     """Adam steps (batch ``adversary_batch``, lr 1e-3) of the warm start (intention_init=victim)."""
+    intention_pinned: tuple[int, ...] = ()
+    """Action dimensions on which the learned intention policy takes the clean victim's action
+    (empty: it chooses all, the paper). The intention SAC then acts (and its critics score)
+    the other dimensions only, and the inner, outer and follow KLs compare only those, so the
+    intention cannot ask for what the adversary cannot change, e.g. ``3``: a Meta-World
+    victim's gripper, which eps = 0.1 does not move (see docs/attack.md). Beyond the paper."""
     target_gain: float = 0.0
     """0: the inner loss's target is the intention policy's distribution (the paper). g > 0:
     it is the intention's mean action scaled by g and clipped to [-1, 1], a deterministic
@@ -163,6 +169,17 @@ class BattleConfig:
             )
         if self.intention_init_steps < 1:
             raise BattleError(f"intention_init_steps must be >= 1, got {self.intention_init_steps}")
+        check_loss_dims(self.intention_pinned, owner="intention_pinned: ")
+        if self.intention_pinned and self.intention != "pebble":
+            raise BattleError(
+                f"intention_pinned completes the intention learned in the run: intention "
+                f"{self.intention!r} is not learned here (use pebble)"
+            )
+        if set(self.intention_pinned) & set(self.loss_dims):
+            raise BattleError(
+                f"loss_dims {list(self.loss_dims)} include pinned dimensions "
+                f"{list(self.intention_pinned)}: the KL compares only the intention's own"
+            )
 
     def adversary_shape(self) -> tuple[tuple[int, ...], tuple[float, float]]:
         """Hidden widths and log-std bounds of pi_alpha (the SAC actor's without intention)."""

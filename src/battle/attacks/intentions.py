@@ -3,11 +3,13 @@ the warm start of a learned one from the victim.
 
 Analysis options of the BATTLE attack (``BattleConfig.intention`` ``expert`` and
 ``pretrained``) that separate what the adversary can reach from what preference learning
-delivers in the same run; ``BattleConfig.intention_init`` ``victim`` (:func:`distil_victim`).
+delivers in the same run; ``BattleConfig.intention_init`` ``victim`` (:func:`distil_victim`)
+and ``BattleConfig.intention_pinned`` (:class:`PinnedActor`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +17,8 @@ import numpy as np
 import torch
 
 from battle.agents.networks import TanhGaussianActor, adam
+from battle.agents.sac import SAC
+from battle.attacks.meta import Critic
 from battle.envs.scenarios import Scenario
 from battle.errors import BattleError
 from battle.preferences.learner import IntentionLearner
@@ -88,17 +92,21 @@ def distil_victim(
     states: torch.Tensor,
     steps: int,
     batch: int,
-    generator: torch.Generator,
+    generator: torch.Generator | None,
     lr: float = 1e-3,
+    dims: Sequence[int] = (),
 ) -> tuple[float, float]:
     """Regress ``actor``'s mean action ``tanh(loc(s))`` on ``victim(s)`` over ``states``.
 
     ``steps`` Adam steps on the mean squared error of random batches of ``states`` (the
-    log-std head moves only through the shared trunk). Returns the error over all of
-    ``states`` before and after.
+    log-std head moves only through the shared trunk). ``dims``: the victim's action
+    dimensions the actor's outputs stand for, in order (empty: all). Returns the error over
+    all of ``states`` before and after.
     """
     with torch.no_grad():
         aims = victim(states)
+        if dims:
+            aims = aims[:, list(dims)]
 
     def error() -> float:
         with torch.no_grad():
@@ -113,6 +121,138 @@ def distil_victim(
         loss.backward()
         opt.step()
     return before, error()
+
+
+def free_dims(act_dim: int, pinned: Sequence[int]) -> tuple[int, ...]:
+    """The action dimensions of ``range(act_dim)`` not in ``pinned``, in order."""
+    return tuple(j for j in range(act_dim) if j not in set(pinned))
+
+
+def on_free_dims(critic: Critic, free: Sequence[int], pinned: Sequence[int]) -> Critic:
+    """``critic`` of an intention whose actions are the ``free`` dimensions only, applied to
+    whole actions (unchanged when nothing is ``pinned``)."""
+    if not pinned:
+        return critic
+    index = list(free)
+
+    def on_free(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return critic(s, a[..., index])
+
+    return on_free
+
+
+PINNED_LOG_STD = -6.9
+"""Pre-tanh log-std reported for pinned dimensions (about 1e-3: the victim's action is fixed)."""
+
+
+class PinnedActor:
+    """An intention actor over the free action dimensions, completed on the ``pinned`` ones
+    by the clean victim's deterministic action (``BattleConfig.intention_pinned``).
+
+    It answers like a :class:`~battle.agents.networks.TanhGaussianActor` over all
+    ``act_dim`` dimensions: ``(loc, log_std)`` (the pinned dimensions' pre-tanh mean is
+    ``atanh`` of the victim's action, their log-std :data:`PINNED_LOG_STD`), the mean action
+    and samples (only the free dimensions are random; the log-probability is theirs), and
+    ``act`` on numpy observations, like SAC's. No gradient reaches the victim.
+    """
+
+    def __init__(
+        self, actor: TanhGaussianActor, victim: Victim, pinned: Sequence[int], act_dim: int
+    ) -> None:
+        self.actor, self.victim = actor, victim
+        self.pinned, self.free = list(pinned), list(free_dims(act_dim, pinned))
+        order = self.free + self.pinned
+        self.order = [order.index(j) for j in range(act_dim)]
+        """Where dimension ``j`` sits in ``cat([free part, pinned part])``."""
+
+    def _join(self, free: torch.Tensor, pinned: torch.Tensor) -> torch.Tensor:
+        return torch.cat([free, pinned], -1)[..., self.order]
+
+    def victim_part(self, obs: torch.Tensor) -> torch.Tensor:
+        """The clean victim's action on the pinned dimensions."""
+        with torch.no_grad():
+            return self.victim(obs)[..., self.pinned]
+
+    def __call__(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        loc, log_std = self.actor(obs)
+        fixed = self.victim_part(obs).clamp(-1.0 + 1e-6, 1.0 - 1e-6)
+        return (
+            self._join(loc, torch.atanh(fixed)),
+            self._join(log_std, torch.full_like(fixed, PINNED_LOG_STD)),
+        )
+
+    def deterministic(self, obs: torch.Tensor) -> torch.Tensor:
+        return self._join(self.actor.deterministic(obs), self.victim_part(obs))
+
+    def sample(
+        self, obs: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        action, log_prob = self.actor.sample(obs, generator)
+        return self._join(action, self.victim_part(obs)), log_prob
+
+    @torch.no_grad()
+    def act(
+        self, obs: np.ndarray, deterministic: bool = False, generator: torch.Generator | None = None
+    ) -> np.ndarray:
+        """Action(s) for numpy observation(s); sampled unless ``deterministic``."""
+        x = torch.as_tensor(obs, dtype=torch.float32, device=self.victim.device)
+        a = self.deterministic(x) if deterministic else self.sample(x, generator)[0]
+        return a.cpu().numpy().astype(np.float64)
+
+
+class LearnedIntention:
+    """The intention policy PEBBLE learns in a BATTLE run, as the attack uses it.
+
+    ``agent`` is the learner's SAC. With ``pinned`` dimensions (``BattleConfig.
+    intention_pinned``) it acts on the free ones only and :meth:`policy` completes it with
+    the clean victim's action; without, everything passes straight through.
+    """
+
+    def __init__(
+        self,
+        agent: SAC,
+        victim: Victim,
+        pinned: Sequence[int],
+        act_dim: int,
+        generator: torch.Generator | None,
+    ) -> None:
+        self.agent, self.victim, self.generator = agent, victim, generator
+        self.pinned, self.free, self.act_dim = tuple(pinned), free_dims(act_dim, pinned), act_dim
+        if not self.free:
+            raise BattleError("intention_pinned leaves the intention no action dimension")
+
+    @property
+    def own_act_dim(self) -> int | None:
+        """The SAC's action size where it differs from the env's (None: the same)."""
+        return len(self.free) if self.pinned else None
+
+    def policy(self, actor: TanhGaussianActor | None = None) -> TanhGaussianActor | PinnedActor:
+        """``actor`` (default: the live one) as a policy over every action dimension."""
+        actor = self.agent.actor if actor is None else actor
+        return PinnedActor(actor, self.victim, self.pinned, self.act_dim) if self.pinned else actor
+
+    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
+        """The intention policy's action at numpy ``obs``; sampled unless ``deterministic``."""
+        policy = self.policy()
+        if isinstance(policy, PinnedActor):
+            return policy.act(obs, deterministic, self.generator)
+        return self.agent.act(obs, deterministic)
+
+    def own_action(self, action: np.ndarray) -> np.ndarray | None:
+        """What the SAC stores as its action for an executed ``action`` (None: the same)."""
+        return np.asarray(action, np.float32)[list(self.free)] if self.pinned else None
+
+    def critic(self, critic: Critic) -> Critic:
+        """The SAC's ``critic`` applied to whole actions."""
+        return on_free_dims(critic, self.free, self.pinned)
+
+    def warm_start(self, states: torch.Tensor, steps: int, batch: int) -> dict[str, float]:
+        """``intention_init='victim'``: the live actor copies the victim on ``states``."""
+        dims = self.free if self.pinned else ()
+        before, after = distil_victim(
+            self.agent.actor, self.victim, states, steps, batch, self.generator, dims=dims
+        )
+        return {"intention/init_mse_before": before, "intention/init_mse_after": after}
 
 
 def jsonable(value: Any) -> Any:

@@ -238,7 +238,7 @@ def fit_adversary(
             assert extra is not None
             drawn = np.concatenate([drawn, extra[rng.integers(0, len(extra), size=k)]])
         obs = torch.as_tensor(drawn)
-        target = intention_distribution(actor, obs)  # type: ignore[arg-type]
+        target = intention_distribution(actor, obs)
         weights = state_weights(None, obs)
         losses.append(inner_update(adversary, loss_victim, target, weights, obs, dims))
         bar.update(1)

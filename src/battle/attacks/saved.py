@@ -64,6 +64,11 @@ def load_intention(
     ckpt = latest_checkpoint(run)
     if ckpt is None or config.intention != "pebble":
         raise BattleError(f"{run} has no learned intention (a checkpoint of --intention pebble)")
+    if config.intention_pinned:
+        raise BattleError(
+            f"{run} pins the intention's action dimensions {list(config.intention_pinned)} to "
+            "the victim's: the offline analyses (refit, diagnostics) do not handle such runs yet"
+        )
     agent = SAC(obs_dim, act_dim, config.pebble.sac, resolve_device("cpu"))
     agent.load(ckpt)
     if snapshot is not None and (snapshot / INTENTION_SNAPSHOT).is_file():
