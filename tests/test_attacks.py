@@ -585,11 +585,13 @@ def test_intention_pinned_leaves_the_victims_gripper_to_the_victim(tmp_path: Pat
         run.close()
     with pytest.raises(BattleError, match="intention_pinned completes"):
         _tiny(intention_pinned=(3,), intention="none")
+    with pytest.raises(BattleError, match="intention_pinned must be distinct"):
+        _tiny(intention_pinned=(3, 3))
     with pytest.raises(BattleError, match="include pinned"):
         _tiny(intention_pinned=(3,), loss_dims=(2, 3))
     with pytest.raises(BattleError, match="no action dimension"):
         BattleRun(make_scenario(*SCENARIO), _tiny(intention_pinned=(0, 1, 2, 3)), tmp_path / "b")
-    with pytest.raises(BattleError, match="exceed"):
+    with pytest.raises(BattleError, match=r"intention_pinned \[4\] exceed"):
         BattleRun(make_scenario(*SCENARIO), _tiny(intention_pinned=(4,)), tmp_path / "c")
 
 

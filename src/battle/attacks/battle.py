@@ -14,7 +14,10 @@ Per environment step:
    meta-gradient through a one-step lookahead of the adversary (skipped without h_w).
 5. *Intention policy*: one SAC update on the learned reward (on the state-entropy reward
    during unsupervised pre-training); with ``intention_follow`` its actor loss also pulls it
-   towards the attacked victim's action (eq. 6's KL, the gradient on the intention).
+   towards the attacked victim's action (eq. 6's KL, the gradient on the intention). With
+   ``intention_pinned`` it leaves those action dimensions to the clean victim and learns
+   (and is compared on) the rest; ``intention_init='victim'`` copies the victim into it once,
+   after the first query round.
 
 The adversary and h_w start learning after pre-training, once the intention policy has a
 reward to pursue. Without an intention policy (``intention="none"``, the Table 2 ablation)
@@ -99,7 +102,7 @@ class BattleRun:
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
         check_loss_dims(config.loss_dims, act_dim)
-        check_loss_dims(config.intention_pinned, act_dim, "intention_pinned: ")
+        check_loss_dims(config.intention_pinned, act_dim, name="intention_pinned")
         self.loss_victim: Victim = self.victim
         """The victim as the inner and outer losses see it (see ``BattleConfig.victim_std``)."""
         if config.victim_std > 0:

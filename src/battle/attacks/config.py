@@ -12,12 +12,14 @@ from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig
 Intention = Literal["pebble", "expert", "pretrained", "none"]
 
 
-def check_loss_dims(dims: tuple[int, ...], act_dim: int | None = None, owner: str = "") -> None:
-    """Refuse loss dimensions that repeat, are negative or (given ``act_dim``) out of range."""
+def check_loss_dims(
+    dims: tuple[int, ...], act_dim: int | None = None, owner: str = "", name: str = "loss_dims"
+) -> None:
+    """Refuse action dimensions that repeat, are negative or (given ``act_dim``) out of range."""
     if any(d < 0 for d in dims) or len(set(dims)) != len(dims):
-        raise BattleError(f"{owner}loss_dims must be distinct and >= 0, got {list(dims)}")
+        raise BattleError(f"{owner}{name} must be distinct and >= 0, got {list(dims)}")
     if act_dim is not None and any(d >= act_dim for d in dims):
-        raise BattleError(f"loss_dims {list(dims)} exceed the {act_dim} actions")
+        raise BattleError(f"{name} {list(dims)} exceed the {act_dim} actions")
 
 
 @dataclass(frozen=True)
@@ -169,7 +171,7 @@ class BattleConfig:
             )
         if self.intention_init_steps < 1:
             raise BattleError(f"intention_init_steps must be >= 1, got {self.intention_init_steps}")
-        check_loss_dims(self.intention_pinned, owner="intention_pinned: ")
+        check_loss_dims(self.intention_pinned, name="intention_pinned")
         if self.intention_pinned and self.intention != "pebble":
             raise BattleError(
                 f"intention_pinned completes the intention learned in the run: intention "
