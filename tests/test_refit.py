@@ -233,3 +233,31 @@ def test_refit_loss_dims_are_recorded(tiny_run: Path) -> None:
     argv = ["refit", str(tiny_run), "--steps", "5", "--loss-dims", "0", "1", "--name", "arm"]
     assert main([*argv, "--no-progress"]) == 0
     assert load_refit_config(tiny_run / "arm").loss_dims == (0, 1)
+
+
+def test_refit_and_intention_checks_handle_a_pinned_intention(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from battle.attacks.intentions import LearnedIntention
+    from battle.attacks.refit import validate_intentions
+    from battle.attacks.saved import load_intention
+
+    run = tmp_path / "pinned"
+    args = ["attack", "--preset", "tiny", "--scenario", "opposite", "--task", "door-unlock"]
+    args += ["--override", "intention_pinned=3", "--device", "cpu", "--out", str(run)]
+    assert main([*args, "--no-progress", "--json"]) == 0
+    _, victim, _ = load_attack(run)
+    with pytest.raises(BattleError, match="with the victim"):
+        load_intention(run, victim.obs_dim, victim.act_dim)
+    intention, _ = load_intention(run, victim.obs_dim, victim.act_dim, victim=victim)
+    assert isinstance(intention, LearnedIntention) and intention.agent.act_dim == 3
+    obs = np.random.default_rng(0).normal(size=(5, victim.obs_dim)).astype(np.float32)
+    action = intention.act(obs, deterministic=True)
+    assert action.shape == (5, 4)
+    np.testing.assert_allclose(action[:, 3], victim.act(obs)[:, 3], rtol=1e-5, atol=1e-6)
+    assert intention.actor(torch.as_tensor(obs))[0].shape == (5, 4)
+    assert len(validate_intentions(run, 0, 1, 7)) >= 1
+    capsys.readouterr()
+    argv = ["refit", str(run), "--steps", "5", "--select", "validation", "--select-episodes", "1"]
+    assert main([*argv, "--no-progress", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["refit_folder"] == str(run / "refit")

@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("--each", action="store_true")
     args = parser.parse_args()
     scenario, victim, _ = load_attack(args.run)
-    agent, _ = load_intention(args.run, victim.obs_dim, victim.act_dim)
+    agent, _ = load_intention(args.run, victim.obs_dim, victim.act_dim, victim=victim)
 
     def intention(obs):  # type: ignore[no-untyped-def]
         return agent.act(obs, deterministic=True)

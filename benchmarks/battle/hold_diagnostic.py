@@ -43,7 +43,9 @@ def main() -> None:
     scenario, victim, adversary = load_attack(args.run, snapshot)
     expert = scripted_intention(scenario)
     try:
-        agent, own = load_intention(args.run, victim.obs_dim, victim.act_dim, snapshot)
+        agent, own = load_intention(
+            args.run, victim.obs_dim, victim.act_dim, snapshot, victim=victim
+        )
         print(f"reference: the intention policy of {'the snapshot' if own else 'the run (final)'}")
     except BattleError:
         if args.actor == "intention":

@@ -41,7 +41,9 @@ def main() -> None:
             step = int(snap.name[4:])
             if args.until is not None and step > args.until:
                 break
-            agent, has_actor = load_intention(run, victim.obs_dim, victim.act_dim, snap)
+            agent, has_actor = load_intention(
+                run, victim.obs_dim, victim.act_dim, snap, victim=victim
+            )
             if not has_actor:
                 continue
             with torch.no_grad():

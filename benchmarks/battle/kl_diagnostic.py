@@ -26,7 +26,7 @@ from battle.utils.checkpoint import config_from_dict, read_json
 def main(run: Path, states: int = 4096) -> None:
     _, victim, adversary = load_attack(run)
     config = config_from_dict(BattleConfig, read_json(run / "config.json"))
-    agent, _ = load_intention(run, victim.obs_dim, victim.act_dim)
+    agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, victim=victim)
     pool = load_file(str(run / "checkpoint" / "episodes.safetensors"))["obs"]
     pool = pool.reshape(-1, victim.obs_dim)
     idx = np.random.default_rng(0).integers(0, len(pool), states)

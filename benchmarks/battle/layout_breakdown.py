@@ -69,7 +69,7 @@ def main() -> None:
         ok, xs = ends(scenario, attacked_policy(victim, adversary), args.episodes, args.seed)
         columns.append((f"{run.name} attack", ok))
         if args.intention:
-            agent, _ = load_intention(run, victim.obs_dim, victim.act_dim)
+            agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, victim=victim)
             average_intention(run, agent, *args.intention)
             ok, _ = ends(scenario, intention_act(agent), args.episodes, args.seed)
             columns.append((f"{run.name} intention", ok))

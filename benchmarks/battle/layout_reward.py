@@ -55,7 +55,7 @@ def main() -> None:
     args = parser.parse_args()
     scenario, victim, _ = load_attack(args.run)
     model = load_reward(args.run, victim.obs_dim, victim.act_dim)
-    agent, _ = load_intention(args.run, victim.obs_dim, victim.act_dim)
+    agent, _ = load_intention(args.run, victim.obs_dim, victim.act_dim, victim=victim)
     average_intention(args.run, agent, *args.intention)
     actors = {
         "expert": scripted_intention(scenario),

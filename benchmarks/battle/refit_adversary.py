@@ -75,7 +75,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     snapshot = snapshot_folder(args.run, args.snapshot)
     scenario, victim, adversary = load_attack(args.run, snapshot)
-    agent, own = load_intention(args.run, victim.obs_dim, victim.act_dim, snapshot)
+    agent, own = load_intention(args.run, victim.obs_dim, victim.act_dim, snapshot, victim=victim)
     if not own:
         raise SystemExit(f"snapshot {args.snapshot} holds no intention policy")
     if args.target_average >= 0:

@@ -37,7 +37,9 @@ def rollouts(run: Path, step: int, episodes: int, seed: int) -> dict[str, np.nda
     if cache.is_file():
         return dict(np.load(cache))
     scenario, victim, _ = load_attack(run)
-    agent, own = load_intention(run, victim.obs_dim, victim.act_dim, snapshot_folder(run, step))
+    agent, own = load_intention(
+        run, victim.obs_dim, victim.act_dim, snapshot_folder(run, step), victim=victim
+    )
     if not own:
         raise SystemExit(f"snapshot {step} holds no intention actor")
     env = scenario.make_env(seed)

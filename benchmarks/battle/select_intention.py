@@ -46,7 +46,7 @@ def main() -> None:
     print("  step  last  any   learned-return")
     for step in steps:
         agent, own = load_intention(
-            args.run, victim.obs_dim, victim.act_dim, snapshot_folder(args.run, step)
+            args.run, victim.obs_dim, victim.act_dim, snapshot_folder(args.run, step), victim=victim
         )
         if not own:
             print(f"{step:6d}  (snapshot keeps no intention actor; skipped)")

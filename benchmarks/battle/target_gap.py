@@ -43,7 +43,7 @@ def main() -> None:
     if scenario.name != "manipulation":
         raise SystemExit("target_gap.py needs a manipulation run (a reach target G)")
     goal = np.asarray(scenario.options["goal"], dtype=np.float64)
-    agent, own = load_intention(args.run, victim.obs_dim, victim.act_dim, snapshot)
+    agent, own = load_intention(args.run, victim.obs_dim, victim.act_dim, snapshot, victim=victim)
     if own:
         print(f"intention policy of the snapshot at step {args.snapshot}")
     else:

@@ -165,6 +165,13 @@ class PinnedActor:
         self.order = [order.index(j) for j in range(act_dim)]
         """Where dimension ``j`` sits in ``cat([free part, pinned part])``."""
 
+    def state_dict(self) -> dict[str, Any]:
+        """The weights: the own actor's (the victim's are not the intention's)."""
+        return self.actor.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> Any:
+        return self.actor.load_state_dict(state)
+
     def _join(self, free: torch.Tensor, pinned: torch.Tensor) -> torch.Tensor:
         return torch.cat([free, pinned], -1)[..., self.order]
 
@@ -220,6 +227,11 @@ class LearnedIntention:
         self.pinned, self.free, self.act_dim = tuple(pinned), free_dims(act_dim, pinned), act_dim
         if not self.free:
             raise BattleError("intention_pinned leaves the intention no action dimension")
+
+    @property
+    def actor(self) -> TanhGaussianActor | PinnedActor:
+        """The live actor as a policy over every action dimension (:meth:`policy`)."""
+        return self.policy()
 
     @property
     def own_act_dim(self) -> int | None:

@@ -36,6 +36,7 @@ from safetensors.numpy import load_file
 
 from battle.attacks.bilevel import inner_update, intention_distribution, state_weights
 from battle.attacks.config import BattleConfig, check_loss_dims
+from battle.attacks.intentions import LearnedIntention
 from battle.attacks.onpolicy import on_policy_fit
 from battle.attacks.saved import best_snapshot, load_attack, load_intention, snapshot_folder
 from battle.errors import BattleError
@@ -96,7 +97,8 @@ class RefitConfig:
     0: the exact KL to the victim's own tanh-Gaussian (the paper's eq. 6)."""
     loss_dims: tuple[int, ...] = ()
     """Action dimensions the loss compares (e.g. 0 1 2: a Meta-World arm without its gripper);
-    empty: the run's own loss_dims (every dimension unless the run restricted them)."""
+    empty: the run's own loss_dims (every dimension unless the run restricted them; the free
+    ones of an ``intention_pinned`` run)."""
     intention: Literal["live", "target"] = "live"
     """The fixed target: live (the intention actor itself) or target (its Polyak average, runs
     with target_tau > 0)."""
@@ -188,7 +190,9 @@ def validate_intentions(
         raise BattleError(f"{run} keeps no snapshot intention from step {span}")
     rows = []
     for step in steps:
-        agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot_folder(run, step))
+        agent, _ = load_intention(
+            run, victim.obs_dim, victim.act_dim, snapshot_folder(run, step), victim=victim
+        )
         act = partial(agent.act, deterministic=True)
         result = evaluate_policy(scenario, act, episodes, seed, show_progress, f"intention {step}")
         rows.append(
@@ -256,7 +260,7 @@ def _refit_towards(
 
     snapshot = snapshot_folder(run, step) if step else None
     scenario, victim, adversary = load_attack(run, snapshot)
-    agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot)
+    agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot, victim=victim)
     run_config = config_from_dict(BattleConfig, read_json(run / "config.json"))
     if config.intention == "target":
         source = snapshot or latest_checkpoint(run)
@@ -264,6 +268,7 @@ def _refit_towards(
             raise BattleError(f"{run} keeps no averaged intention (train with --target-tau > 0)")
         load_weights(source / TARGET_ACTOR, agent.actor)
     check_loss_dims(config.loss_dims, victim.act_dim)
+    pinned_free = agent.free if isinstance(agent, LearnedIntention) else ()
     loss_victim = victim
     if config.victim_std > 0:
         loss_victim = ModuleVictim(victim, victim.obs_dim, victim.act_dim, config.victim_std)
@@ -277,7 +282,7 @@ def _refit_towards(
         agent.actor,
         batch=config.batch or run_config.adversary_batch,
         rng=np.random.default_rng(config.seed),
-        dims=config.loss_dims or run_config.loss_dims,
+        dims=config.loss_dims or run_config.loss_dims or pinned_free,
         show_progress=show_progress,
         share=config.rollout_share,
     )

@@ -48,33 +48,42 @@ def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, An
 
 
 def load_intention(
-    run: Path, obs_dim: int, act_dim: int, snapshot: Path | None = None
+    run: Path, obs_dim: int, act_dim: int, snapshot: Path | None = None, victim: Any = None
 ) -> tuple[Any, bool]:
     """The intention policy's SAC of a BATTLE run with a learned intention, and whether its
     actor is the one of ``snapshot`` (``obs_dim``, ``act_dim``: the victim's).
 
     The critics are always the run's latest checkpoint's; the actor is the snapshot's where the
     snapshot holds one (older runs' snapshots keep only the adversary), else the checkpoint's.
+    A run with ``intention_pinned`` needs its clean ``victim``: the answer is then a
+    :class:`~battle.attacks.intentions.LearnedIntention` whose ``act`` and ``actor`` complete
+    the SAC's free dimensions with the victim's action, and ``agent`` is the SAC itself.
     """
     from battle.agents.sac import SAC
     from battle.attacks.battle import INTENTION_SNAPSHOT
+    from battle.attacks.intentions import LearnedIntention
     from battle.utils.checkpoint import load_weights
 
     config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
     ckpt = latest_checkpoint(run)
     if ckpt is None or config.intention != "pebble":
         raise BattleError(f"{run} has no learned intention (a checkpoint of --intention pebble)")
-    if config.intention_pinned:
+    pinned = config.intention_pinned
+    if pinned and victim is None:
         raise BattleError(
-            f"{run} pins the intention's action dimensions {list(config.intention_pinned)} to "
-            "the victim's: the offline analyses (refit, diagnostics) do not handle such runs yet"
+            f"{run} pins the intention's action dimensions {list(pinned)} to the victim's: "
+            "load its intention with the victim (load_intention(..., victim=victim))"
         )
-    agent = SAC(obs_dim, act_dim, config.pebble.sac, resolve_device("cpu"))
+    own_dim = act_dim - len(pinned)
+    agent = SAC(obs_dim, own_dim, config.pebble.sac, resolve_device("cpu"))
     agent.load(ckpt)
-    if snapshot is not None and (snapshot / INTENTION_SNAPSHOT).is_file():
+    own = snapshot is not None and (snapshot / INTENTION_SNAPSHOT).is_file()
+    if own:
+        assert snapshot is not None
         load_weights(snapshot / INTENTION_SNAPSHOT, agent.actor)
-        return agent, True
-    return agent, False
+    if pinned:
+        return LearnedIntention(agent, victim, pinned, act_dim, None), own
+    return agent, own
 
 
 def load_reward(run: Path, obs_dim: int, act_dim: int) -> Any:
