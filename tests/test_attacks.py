@@ -407,24 +407,24 @@ def test_target_tau_aims_the_losses_at_an_averaged_intention(tmp_path: Path) -> 
     scenario = make_scenario(*SCENARIO)
     run = BattleRun(scenario, _tiny(target_tau=0.25), tmp_path / "a")
     try:
-        assert run.target_actor is not None
-        start = {k: v.clone() for k, v in run.target_actor.state_dict().items()}
+        assert run.target.average is not None
+        start = {k: v.clone() for k, v in run.target.average.state_dict().items()}
         run.run(show_progress=False)
-        live, avg = run.learner.agent.actor.state_dict(), run.target_actor.state_dict()
+        live, avg = run.learner.agent.actor.state_dict(), run.target.average.state_dict()
         assert any(not torch.equal(live[k], avg[k]) for k in live)  # it lags the live actor
         assert any(not torch.equal(start[k], avg[k]) for k in avg)  # and follows it
         obs = torch.randn(8, run.victim.obs_dim)
         with torch.no_grad():
-            loc, _ = run.target_actor(obs)
+            loc, _ = run.target.average(obs)
         torch.testing.assert_close(run.target(obs, np.zeros(8, dtype=int)).loc, loc)
         avg = {k: v.clone() for k, v in avg.items()}
     finally:
         run.close()
-    assert BattleRun(scenario, _tiny(), tmp_path / "b").target_actor is None
+    assert BattleRun(scenario, _tiny(), tmp_path / "b").target.average is None
     resumed = BattleRun(scenario, _tiny(target_tau=0.25), tmp_path / "a")
     try:
-        assert resumed.target_actor is not None
-        assert all(torch.equal(v, avg[k]) for k, v in resumed.target_actor.state_dict().items())
+        assert resumed.target.average is not None
+        assert all(torch.equal(v, avg[k]) for k, v in resumed.target.average.state_dict().items())
     finally:
         resumed.close()
     with pytest.raises(BattleError, match=r"target_tau must be in \[0, 1\]"):

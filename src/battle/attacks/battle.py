@@ -24,36 +24,34 @@ reward to pursue. Without an intention policy (``intention="none"``, the Table 2
 the perturbed victim collects all data and the adversary itself is the SAC agent of step 5,
 trained by PEBBLE on the learned reward of the executed actions (steps 3 and 4 disappear).
 With a *given* intention policy (``intention="expert"``, the scripted expert of the target
-task) steps 2 and 5 disappear: the expert's action at each visited
-state is stored as the inner loss's target (a fixed-std distribution), and h_w stays at 1
-because there is no critic for the outer loss. A *pretrained* intention policy
-(``intention="pretrained"``, a finished ``battle pbrl`` run) is kept fixed: step 2 and 5
-disappear, the combined policy and both adversary updates stay.
+task) steps 2 and 5 disappear: the expert's action at each visited state is stored as the
+inner loss's target (see :mod:`battle.attacks.targets`), and h_w stays at 1 because there
+is no critic for the outer loss. A *pretrained* intention policy (``intention="pretrained"``,
+a finished ``battle pbrl`` run) is kept fixed: step 2 and 5 disappear, the combined policy
+and both adversary updates stay.
 """
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from battle.agents.networks import adam, polyak_
+from battle.agents.networks import adam
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import training_eval
 from battle.attacks.bilevel import (
     follow_regulariser,
     inner_update,
-    intention_distribution,
     min_critic,
     outer_update,
-    sharpened_target,
     state_weights,
 )
 from battle.attacks.config import BattleConfig, battle_preset, check_loss_dims
 from battle.attacks.intentions import LearnedIntention, load_pretrained, scripted_intention
+from battle.attacks.targets import TARGET_ACTOR, LossTarget
 from battle.attacks.training import train_and_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario, space_dims
@@ -64,14 +62,12 @@ from battle.utils.checkpoint import load_weights, read_json, save_weights, write
 from battle.utils.logging import MetricsLog, progress
 from battle.utils.runs import RunClock, latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
-from battle.victims import ActionDistribution, ModuleVictim, Victim, check_fits, load_victim
+from battle.victims import ModuleVictim, Victim, check_fits, load_victim
 
 SNAPSHOTS = "snapshots"
 """Run-folder subfolder with the adversary at every evaluation (the Figure 7 analysis)."""
 INTENTION_SNAPSHOT = "intention_actor.safetensors"
 """Beside each adversary snapshot of a run with a learned intention: that intention's actor."""
-TARGET_ACTOR = "intention_target.safetensors"
-"""In checkpoints and snapshots of a run with ``target_tau`` > 0: the averaged intention actor."""
 
 
 class BattleRun:
@@ -107,7 +103,7 @@ class BattleRun:
         """The victim as the inner and outer losses see it (see ``BattleConfig.victim_std``)."""
         if config.victim_std > 0:
             self.loss_victim = ModuleVictim(self.victim, obs_dim, act_dim, config.victim_std)
-        direct = config.intention == "none"
+        self.direct = direct = config.intention == "none"
         pinned = config.intention_pinned
         own_dim = act_dim - len(pinned) if pinned else None
         self.learner = IntentionLearner(
@@ -138,16 +134,16 @@ class BattleRun:
             self.generator,
             net=self.learner.agent.actor if direct else None,
         )
-        self.direct = direct
         self.last_delta = np.zeros(obs_dim, dtype=np.float32)
         self.weight_net = WeightNet(obs_dim, config.weight_hidden).to(self.device)
         self.weight_opt = adam(self.weight_net.parameters(), lr=config.weight_lr)
         self.critic = self.intention.critic(min_critic(self.learner.agent))
         """The intention's min(Q1, Q2), for ``BattleConfig.critic_weight``."""
-        self.expert = None
-        self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), dtype=np.float32)
+        self.expert: Any = None
+        self.expert_actions: np.ndarray | None = None
         if config.intention == "expert":
             self.expert = scripted_intention(scenario)
+            self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), np.float32)
             self.learner.slot_arrays["expert_actions"] = self.expert_actions  # checkpointed
         self.follow = None
         """The intention's pull towards the attacked victim (``BattleConfig.intention_follow``)."""
@@ -159,10 +155,8 @@ class BattleRun:
                 self.kl_dims,
                 self.intention.policy if pinned else None,
             )
-        self.target_actor = None
-        """The Polyak-averaged intention actor the losses aim at (``BattleConfig.target_tau``)."""
-        if config.target_tau > 0:
-            self.target_actor = copy.deepcopy(self.learner.agent.actor).requires_grad_(False)
+        self.target = LossTarget(config, self.intention, self.expert_actions)
+        """What the inner and outer losses aim at, at replay states (see ``LossTarget``)."""
         self.learns_intention = config.intention in ("pebble", "none")
         """Whether PEBBLE runs here (off for a given intention: scripted or pretrained)."""
         if config.intention == "pretrained" and ckpt is None:  # its labels count in the budget
@@ -247,20 +241,8 @@ class BattleRun:
         states = torch.as_tensor(buffer.obs[: len(buffer)], device=self.device)
         batch = min(self.config.adversary_batch, len(buffer))
         metrics = self.intention.warm_start(states, self.config.intention_init_steps, batch)
-        if self.target_actor is not None:
-            self.target_actor.load_state_dict(self.learner.agent.actor.state_dict())
+        self.target.restart()
         return metrics
-
-    def target(self, obs: torch.Tensor, idx: np.ndarray) -> ActionDistribution:
-        """The intention policy's action distribution at replay states ``idx``."""
-        if self.expert is None:
-            actor = self.learner.agent.actor if self.target_actor is None else self.target_actor
-            dist = intention_distribution(self.intention.policy(actor), obs)
-            if self.config.target_gain > 0:
-                return sharpened_target(dist, self.config.target_gain, self.config.expert_std)
-            return dist
-        act = torch.as_tensor(self.expert_actions[idx], device=self.device)
-        return ActionDistribution(act, torch.full_like(act, self.config.expert_std), squashed=False)
 
     def run(self, show_progress: bool) -> dict[str, Any]:
         cfg, pc, env = self.config, self.config.pebble, self.env
@@ -273,7 +255,7 @@ class BattleRun:
             for step in range(start + 1, pc.total_steps + 1):
                 # 1. the combined policy acts; the clean state and the executed action are stored
                 action = self.act(obs, t, switch, step)
-                if self.expert is not None:
+                if self.expert_actions is not None:
                     self.expert_actions[self.learner.buffer.pos] = self.expert(env, obs)
                 next_obs, _, terminated, truncated, info = env.step(action)
                 t += 1
@@ -294,8 +276,7 @@ class BattleRun:
                     metrics = self.learner.learn(step, log, follow)
                     if step == pc.first_query_step and cfg.intention_init == "victim":
                         log.write(step, **self.warm_start())
-                if self.target_actor is not None:
-                    polyak_(self.target_actor, self.learner.agent.actor, cfg.target_tau)
+                self.target.track()
                 # 3.-4. inner and outer optimisation of the adversary and h_w
                 metrics.update(self.attack_updates(step))
                 obs = next_obs
@@ -325,8 +306,7 @@ class BattleRun:
         self.adversary.save(folder)
         if self.config.intention == "pebble":
             save_weights(folder / INTENTION_SNAPSHOT, self.learner.agent.actor)
-        if self.target_actor is not None:
-            save_weights(folder / TARGET_ACTOR, self.target_actor)
+        self.target.save(folder)
 
     def evaluate(self, episodes: int) -> dict[str, float]:
         """The attack's success and, with a learned intention, the intention policy's own."""
@@ -370,8 +350,7 @@ class BattleRun:
             self.learner.save(folder)
             self.adversary.save(folder)
             save_weights(folder / "weighting.safetensors", self.weight_net)
-            if self.target_actor is not None:
-                save_weights(folder / TARGET_ACTOR, self.target_actor)
+            self.target.save(folder)
             self.clock.stamp(self.state)
             write_json(folder / "state.json", self.state)
 
@@ -381,8 +360,7 @@ class BattleRun:
         self.learner.load(folder)
         self.adversary.load(folder)
         load_weights(folder / "weighting.safetensors", self.weight_net)
-        if self.target_actor is not None:
-            load_weights(folder / TARGET_ACTOR, self.target_actor)
+        self.target.load(folder)
 
     def close(self) -> None:
         self.env.close()
@@ -421,4 +399,4 @@ def train_battle(
     )
 
 
-__all__ = ["BattleConfig", "BattleRun", "battle_preset", "train_battle"]
+__all__ = ["TARGET_ACTOR", "BattleConfig", "BattleRun", "battle_preset", "train_battle"]

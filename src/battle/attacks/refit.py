@@ -256,7 +256,7 @@ def _refit_towards(
     """Scenario, victim, adversary, KL per step, learning rate and rollout env steps of the
     refit that starts from snapshot ``step`` (0: the run's end) and follows that snapshot's
     intention."""
-    from battle.attacks.battle import TARGET_ACTOR
+    from battle.attacks.targets import TARGET_ACTOR
 
     snapshot = snapshot_folder(run, step) if step else None
     scenario, victim, adversary = load_attack(run, snapshot)
