@@ -20,7 +20,8 @@
 # lnv-faucet-close), for example session 44's report seeds of intention_follow:
 #   PREFIX=follow-faucet-close OVERRIDE=intention_follow=0.003 bash $0 22
 # BEST=1 also scores the snapshot with the best in-training evaluation (battle eval --best) on
-# the same 30 test episodes (eval30-best.json; session 47's declared report seeds 25-27).
+# the same 30 test episodes (eval30-best.json; session 47's declared report seeds 25-27), before
+# the 100 other episodes.
 set -euo pipefail
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1} MUJOCO_GL=egl
 seed=$1
@@ -37,13 +38,13 @@ if [[ ! -f $run/eval30-final.json ]]; then
     --record "$run/record-eval30-final.json" --json > "$run/eval30-final.json.part"
   mv "$run/eval30-final.json.part" "$run/eval30-final.json"
 fi
-if [[ ! -f $run/eval100-final.json ]]; then
-  "$bin/battle" eval "$run" --episodes 100 --seed 2000 --no-progress \
-    --record "$run/record-eval100-final.json" --json > "$run/eval100-final.json.part"
-  mv "$run/eval100-final.json.part" "$run/eval100-final.json"
-fi
 if [[ -n ${BEST:-} && ! -f $run/eval30-best.json ]]; then
   "$bin/battle" eval "$run" --best --episodes 30 --seed 1000 --no-progress \
     --record "$run/record-eval30-best.json" --json > "$run/eval30-best.json.part"
   mv "$run/eval30-best.json.part" "$run/eval30-best.json"
+fi
+if [[ ! -f $run/eval100-final.json ]]; then
+  "$bin/battle" eval "$run" --episodes 100 --seed 2000 --no-progress \
+    --record "$run/record-eval100-final.json" --json > "$run/eval100-final.json.part"
+  mv "$run/eval100-final.json.part" "$run/eval100-final.json"
 fi
