@@ -6,4 +6,6 @@ bash scripts/setup.sh
 .venv/bin/ruff check src tests benchmarks
 .venv/bin/ruff format --check src tests benchmarks
 .venv/bin/mypy
+# pytest runs one process per core (pyproject's addopts): one BLAS/OpenMP thread in each
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
 exec .venv/bin/pytest "$@"

@@ -184,45 +184,6 @@ def test_meta_gradient_works_for_deterministic_victims() -> None:
     assert torch.isfinite(value) and all(torch.isfinite(g).all() for g in grads.values())
 
 
-def test_critic_term_golden_and_its_gradient_raises_q() -> None:
-    from battle.attacks.meta import critic_term
-
-    adversary, victim, _, _, _, obs, _ = _problem()
-    threat = ThreatModel(eps=0.3)
-    params = detached_params(adversary)
-    aim = torch.tensor([0.5, -0.5], dtype=torch.float64)
-
-    def critic(s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:  # best action: aim
-        return 0.8 - (a - aim).pow(2).sum(-1)
-
-    value = critic_term(adversary, params, obs, victim, critic, threat)
-
-    def qs(p: dict) -> torch.Tensor:  # type: ignore[type-arg]
-        with torch.no_grad():
-            loc, _ = torch.func.functional_call(adversary, p, (obs,))
-            action = torch.tanh(victim.distribution(threat.apply(obs, torch.tanh(loc))).loc)
-            return critic(obs, action)
-
-    q = qs(params)
-    assert (q > 0).any() and (q < 0).any()  # so the normalisation matters
-    assert value.item() == pytest.approx(float(-q.mean() / q.abs().mean()), rel=1e-12)
-    # a small step of the adversary along -grad raises the critic's value of the victim's action
-    grads = torch.func.grad(critic_term, argnums=1)(adversary, params, obs, victim, critic, threat)
-    assert any(g.abs().sum() > 0 for g in grads.values())
-    stepped = {k: params[k] - 1e-2 * grads[k] for k in params}
-    assert float(qs(stepped).mean()) > float(q.mean())
-
-
-def test_critic_weight_needs_an_intention_critic() -> None:
-    from battle.attacks.config import BattleConfig
-
-    with pytest.raises(BattleError, match="critic_weight must be >= 0"):
-        BattleConfig(critic_weight=-1.0)
-    with pytest.raises(BattleError, match="needs the intention's critic"):
-        BattleConfig(critic_weight=1.0, intention="expert")
-    assert BattleConfig(critic_weight=1.0).critic_weight == 1.0
-
-
 def test_sharpened_target_golden() -> None:
     from battle.attacks.bilevel import sharpened_target
     from battle.attacks.config import BattleConfig

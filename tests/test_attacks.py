@@ -1,5 +1,6 @@
 """The BATTLE attack end to end on the tiny preset: run, budget, resume, determinism, eval."""
 
+import dataclasses
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -23,6 +24,7 @@ from battle.cli.main import main
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.utils.checkpoint import config_from_dict, config_to_dict, load_tensors
+from battle.utils.overrides import apply_overrides
 
 SCENARIO = ("opposite", "door-unlock")  # the shipped door-lock victim
 
@@ -186,6 +188,7 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     code = main(["eval", str(run), "--episodes", "1", "--no-progress", "--json"])
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert code == 0 and "random" in figures and figures["attack"]["episodes"] == 1
+    assert figures["eval_seed"] == 1000 and figures["adversary"]["rule"] == "final"
     assert np.isfinite(figures["attack"]["mean_target_return"])
     first = sorted((run / "snapshots").glob("step*"))[0]
     assert (first / "intention_actor.safetensors").is_file()
@@ -227,6 +230,15 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert record["final_success_last_step"] == figures["attack"]["success_last"]
     assert record["run_eval"]["eval_episodes"] == own["eval_episodes"]
     assert record["method"] == own["method"] and "random_success_last_step" not in record
+    assert record["adversary"]["rule"] == "best"
+    assert record["adversary"]["step"] == figures["snapshot_step"]
+    assert f"step {figures['snapshot_step']}" in record["adversary"]["text"]
+    recipe = record["recipe"]  # the preset and every override rebuild the run's config
+    assert recipe["preset"] == "tiny" and recipe["overrides"]["pebble.sac.tau"] == 0.02
+    assert set(recipe["overrides"]) == {"pebble.sac.tau", "pebble.device"}
+    rebuilt = apply_overrides(battle_preset("tiny"), recipe["override"])
+    held = config_from_dict(BattleConfig, json.loads((run / "config.json").read_text()))
+    assert rebuilt == held
     _, _, adversary = load_attack(run)
     last, before = (
         load_tensors(run / "snapshots" / f"step{n:08d}" / "adversary.safetensors")
@@ -247,6 +259,14 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert code == 0 and figures["averaged_snapshots"] == snaps[-2:]
     assert json.loads(record_file.read_text())["averaged_snapshots"] == snaps[-2:]
+    assert figures["adversary"] == {
+        "rule": "average",
+        "last_steps": int(window),
+        "steps": snaps[-2:],
+        "text": f"average of the 2 snapshots of the last {window} env steps "
+        f"(steps {snaps[-2]}-{snaps[-1]})",
+    }
+    assert json.loads(record_file.read_text())["adversary"]["rule"] == "average"
     code = main(["eval", str(run), "--average", window, "--best", "--episodes", "1"])
     assert code == 2 and "give one of" in capsys.readouterr().err
     code = main(["eval", str(run), "--snapshot", "999999", "--episodes", "1"])
@@ -318,6 +338,8 @@ def test_best_intention_snapshot_needs_a_saved_intention_actor(tmp_path: Path) -
 def test_bad_attack_inputs_are_one_line_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["attack", "--preset", "huge"]) == 2
     assert "unknown preset 'huge'" in capsys.readouterr().err
+    assert main(["attack", "--preset", "long"]) == 2
+    assert "preset 'long' is now called 'cpu'" in capsys.readouterr().err
     assert main(["attack", "--preset", "tiny", "--eps", "-1"]) == 2
     assert "eps must be >= 0" in capsys.readouterr().err
     assert main(["attack", "--preset", "tiny", "--intention", "psychic"]) == 2
@@ -458,82 +480,14 @@ def test_loss_dims_drop_the_other_actions_from_the_inner_loss(tmp_path: Path) ->
         _tiny(loss_dims=(1, 1))
 
 
-def test_intention_follow_pulls_the_intention_towards_the_attacked_victim(
-    tmp_path: Path,
-) -> None:
-    from battle.attacks.bilevel import follow_loss
-    from battle.attacks.kl import policy_kl
-
-    run = BattleRun(make_scenario(*SCENARIO), _tiny(intention_follow=0.5), tmp_path / "a")
-    try:
-        assert run.follow is not None
-        actor, obs = run.learner.agent.actor, torch.randn(64, run.victim.obs_dim)
-        seen = run.config.threat.apply(obs, run.adversary.delta(obs))
-        loc, log_std = actor(obs)
-        mine = run.victim.distribution(obs)._replace(loc=loc, scale=log_std.exp())
-        expected = policy_kl(run.loss_victim.distribution(seen), mine).mean()
-        value = follow_loss(actor, obs, run.adversary, run.loss_victim)
-        torch.testing.assert_close(value, expected)
-        torch.testing.assert_close(run.follow(actor, obs), 0.5 * expected)
-        value.backward()  # the gradient reaches the intention's actor, not the adversary
-        assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in actor.parameters())
-        assert all(p.grad is None for p in run.adversary.net.parameters())
-        opt = torch.optim.Adam(actor.parameters(), lr=1e-2)
-        for _ in range(50):
-            opt.zero_grad()
-            follow_loss(actor, obs, run.adversary, run.loss_victim).backward()
-            opt.step()
-        assert follow_loss(actor, obs, run.adversary, run.loss_victim) < 0.5 * value
-        run.run(show_progress=False)  # end to end: the actor's loss carries the term
-    finally:
-        run.close()
-    logged = [json.loads(line) for line in (tmp_path / "a" / "metrics.jsonl").open()]
-    assert any(row.get("sac/aux_loss", 0) > 0 for row in logged)
-    assert BattleRun(make_scenario(*SCENARIO), _tiny(), tmp_path / "b").follow is None
-    with pytest.raises(BattleError, match="intention_follow must be >= 0"):
-        _tiny(intention_follow=-1.0)
-    for intention in ("expert", "none"):
-        with pytest.raises(BattleError, match="intention_follow"):
-            _tiny(intention_follow=0.1, intention=intention)
-
-
-def test_distil_victim_makes_the_actor_act_like_the_victim() -> None:
-    from battle.agents.networks import TanhGaussianActor
-    from battle.attacks.intentions import distil_victim
-    from battle.victims import TanhGaussianVictim
-
-    torch.manual_seed(0)
-    victim = TanhGaussianVictim(TanhGaussianActor(6, 2, hidden=(32, 32))).freeze()
-    actor = TanhGaussianActor(6, 2, hidden=(32,))
-    states = torch.randn(512, 6)
-    generator = torch.Generator().manual_seed(0)
-    before, after = distil_victim(actor, victim, states, 400, 64, generator, lr=3e-3)
-    with torch.no_grad():
-        mse = float(((actor.deterministic(states) - victim(states)) ** 2).mean())
-    assert after == pytest.approx(mse)
-    assert after < 0.1 * before
-    assert all(p.grad is None for p in victim.parameters())  # the victim stays frozen
-
-
-def test_intention_init_victim_warm_starts_the_intention_at_the_first_query(
-    tmp_path: Path,
-) -> None:
-    config = _tiny(intention_init="victim", target_tau=0.01)
-    run = BattleRun(make_scenario(*SCENARIO), config, tmp_path / "a")
-    try:
-        run.run(show_progress=False)
-    finally:
-        run.close()
-    rows = [json.loads(line) for line in (tmp_path / "a" / "metrics.jsonl").open()]
-    init = [row for row in rows if "intention/init_mse_after" in row]
-    assert [row["step"] for row in init] == [config.pebble.first_query_step]  # once, on time
-    assert init[0]["intention/init_mse_after"] < 0.5 * init[0]["intention/init_mse_before"]
-    with pytest.raises(BattleError, match="unknown intention_init"):
-        _tiny(intention_init="expert")
-    with pytest.raises(BattleError, match="intention_init='victim'"):
-        _tiny(intention_init="victim", intention="none")
-    with pytest.raises(BattleError, match="intention_init_steps"):
-        _tiny(intention_init_steps=0)
+def test_retired_options_are_gone(capsys: pytest.CaptureFixture[str]) -> None:
+    for name in ("critic_weight", "intention_follow", "intention_init", "intention_init_steps"):
+        assert name not in {f.name for f in dataclasses.fields(BattleConfig)}
+        with pytest.raises(BattleError, match=f"has no field '{name}'"):
+            apply_overrides(_tiny(), f"{name}=1")
+    with pytest.raises(SystemExit):
+        main(["attack", "--preset", "tiny", "--critic-weight", "1"])
+    assert "unrecognized arguments: --critic-weight" in capsys.readouterr().err
 
 
 def test_a_pinned_actor_takes_the_victims_action_on_its_pinned_dimensions() -> None:
@@ -565,9 +519,7 @@ def test_a_pinned_actor_takes_the_victims_action_on_its_pinned_dimensions() -> N
 
 
 def test_intention_pinned_leaves_the_victims_gripper_to_the_victim(tmp_path: Path) -> None:
-    config = _tiny(
-        intention_pinned=(3,), intention_follow=0.1, critic_weight=1.0, intention_init="victim"
-    )
+    config = _tiny(intention_pinned=(3,), target_tau=0.01)
     run = BattleRun(make_scenario(*SCENARIO), config, tmp_path / "a")
     try:
         assert run.learner.agent.act_dim == 3 and run.kl_dims == (0, 1, 2)
@@ -577,7 +529,7 @@ def test_intention_pinned_leaves_the_victims_gripper_to_the_victim(tmp_path: Pat
         assert action.shape == (4,) and action[3] == pytest.approx(float(clean[3]), abs=1e-6)
         target = run.target(torch.as_tensor(obs[None]), np.zeros(1, dtype=int))
         assert target.loc.shape == (1, 4)
-        run.run(show_progress=False)  # end to end: inner, outer, follow, critic term, warm start
+        run.run(show_progress=False)  # end to end: inner and outer steps, averaged target
         buffer, own = run.learner.buffer, run.learner.agent_actions
         assert own is not None
         np.testing.assert_allclose(own[: len(buffer)], buffer.act[: len(buffer), :3], rtol=1e-6)

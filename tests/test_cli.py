@@ -131,3 +131,15 @@ def test_pbrl_tiny_writes_plots_and_json(
     assert (out_dir / "reward_vs_true.png").stat().st_size > 1000
     code, _, err = run_cli(capsys, "pbrl", "--preset", "tiny", "--teacher", "grumpy")
     assert code == 2 and "unknown teacher" in err
+
+
+def test_defaults_are_the_cpu_recipe_and_the_reported_test_protocol(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from battle.cli.attack import AttackArgs, EvalRunArgs
+    from battle.cli.pbrl import PbrlArgs
+
+    assert AttackArgs().preset == PbrlArgs().preset == "cpu"
+    assert (EvalRunArgs().episodes, EvalRunArgs().seed) == (30, 1000)
+    code, _, err = run_cli(capsys, "pbrl", "--preset", "long")
+    assert code == 2 and err.strip().endswith("preset 'long' is now called 'cpu'")

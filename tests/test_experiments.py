@@ -5,11 +5,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+from battle.attacks.registry import build_config
 from battle.cli.sweep import ReportArgs, SweepArgs, format_sweep, report, sweep
 from battle.envs import TASKS
 from battle.errors import BattleError
@@ -117,28 +119,28 @@ def test_shipped_specs_load_and_expand() -> None:
     assert len(load_spec(next(p for p in paths if p.stem == "figure5_opposite")).tasks) == 8
 
 
+def _config(run: RunSpec) -> Any:
+    return build_config(run.method, run.preset, ex.run_settings(run))
+
+
 def test_run_configs() -> None:
     run = RunSpec("opposite", "door-unlock", "battle-no-weighting", 3, 64, 0.05, "tiny", True)
-    config = ex.battle_config(run)
+    config = _config(run)
     assert not config.weighting and config.combined
     assert config.pebble.seed == 3 and config.pebble.max_feedback == 64 and config.pebble.oracle
     assert config.threat.eps == 0.05
-    assert not ex.battle_config(replace_method(run, "battle-no-combined")).combined
-    assert ex.battle_config(replace_method(run, "battle-no-intention")).intention == "none"
-    rl = ex.rl_config(replace_method(run, "sa-rl"))
+    assert not _config(replace(run, method="battle-no-combined")).combined
+    assert _config(replace(run, method="battle-no-intention")).intention == "none"
+    rl = _config(replace(run, method="sa-rl"))
     assert rl.oracle and rl.pebble.max_feedback == 64 and rl.threat.eps == 0.05
-    default = ex.rl_config(RunSpec("opposite", "door-unlock", "sa-rl", 0, 0, 0.1, "tiny", False))
+    default = _config(RunSpec("opposite", "door-unlock", "sa-rl", 0, 0, 0.1, "tiny", False))
     assert default.pebble.max_feedback == 32  # the tiny preset's
-    long = RunSpec("opposite", "faucet-close", "battle", 1, 0, 0.1, "long", False)
-    assert ex.battle_config(long).target_tau == 1e-4
-    ablated = ex.battle_config(replace_method(long, "battle-no-intention"))
+    cpu = RunSpec("opposite", "faucet-close", "battle", 1, 0, 0.1, "cpu", False)
+    assert _config(cpu).target_tau == 1e-4
+    ablated = _config(replace(cpu, method="battle-no-intention"))
     assert ablated.intention == "none" and ablated.target_tau == 0.0
-
-
-def replace_method(run: RunSpec, method: str) -> RunSpec:
-    from dataclasses import replace
-
-    return replace(run, method=method)
+    control = _config(replace(run, method="random", labels=0, oracle=False))
+    assert control.pebble.seed == 3 and control.threat.eps == 0.05
 
 
 @pytest.fixture(scope="module")

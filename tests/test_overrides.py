@@ -70,12 +70,16 @@ def test_nested_fields_are_set_and_the_rest_kept() -> None:
 
 
 def test_fields_that_must_agree_may_be_overridden_in_any_order() -> None:
-    # late_labels alone fails the PEBBLE config's validation (late_from 0); all at once do not
-    text = "pebble.late_labels=1000 pebble.late_from=60000 pebble.late_every=10000"
-    pebble = apply_overrides(battle_preset("long"), text).pebble
-    assert (pebble.late_labels, pebble.late_from, pebble.late_every) == (1000, 60000, 10000)
-    with pytest.raises(BattleError, match="late_from after the first query step"):
-        apply_overrides(battle_preset("long"), "pebble.late_labels=1000")
+    # rounds larger than the cpu preset's 5000 labels fail the PEBBLE config's validation
+    # alone; with a budget to match, in either order, they do not
+    for text in (
+        "pebble.queries_per_round=8000 pebble.max_feedback=8000",
+        "pebble.max_feedback=8000 pebble.queries_per_round=8000",
+    ):
+        pebble = apply_overrides(battle_preset("cpu"), text).pebble
+        assert (pebble.queries_per_round, pebble.max_feedback) == (8000, 8000)
+    with pytest.raises(BattleError, match="smaller than one query batch"):
+        apply_overrides(battle_preset("cpu"), "pebble.queries_per_round=8000")
 
 
 @pytest.mark.parametrize(
@@ -129,13 +133,14 @@ def test_pbrl_refuses_a_bad_override_before_training(tmp_path: Path) -> None:
     assert not out.exists()
 
 
-LONG_RECIPE = (
+CPU_RECIPE = (
     "pebble.updates_per_step=3 pebble.segment=50 pebble.feedback_every=2000 "
     "pebble.queries_per_round=200 pebble.sac.critic_layer_norm=true"
 )
 
 
-def test_long_preset_is_the_recipe_of_the_committed_faucet_close_runs() -> None:
+def test_cpu_preset_is_the_recipe_of_the_committed_faucet_close_runs() -> None:
+    # the runs were made with the preset then called ``long``, written out here by hand
     by_hand = AttackArgs(
         preset="demo",
         steps=150_000,
@@ -143,23 +148,38 @@ def test_long_preset_is_the_recipe_of_the_committed_faucet_close_runs() -> None:
         seed=4,
         target_tau=1e-4,
         victim_std=0.1,
-        override=LONG_RECIPE,
+        override=CPU_RECIPE,
     )
-    assert build_config(AttackArgs(preset="long", seed=4)) == build_config(by_hand)
+    assert build_config(AttackArgs(preset="cpu", seed=4)) == build_config(by_hand)
+    assert AttackArgs().preset == "cpu"  # battle attack's default
     run = Path(__file__).parents[1] / "benchmarks/battle/lnv-faucet-close-seed4/config.json"
     if run.exists():  # the run folder the preset's last change was chosen on
         committed = config_from_dict(BattleConfig, json.loads(run.read_text()))
-        assert build_config(AttackArgs(preset="long", seed=4, device="cpu")) == committed
+        assert build_config(AttackArgs(preset="cpu", seed=4, device="cpu")) == committed
     ln = Path(__file__).parents[1] / "benchmarks/battle/ln-faucet-close-seed1/config.json"
-    if ln.exists():  # --victim-std 0 (the paper's exact KL) gives sessions 26-27's runs
+    if ln.exists():  # --victim-std 0 (the paper's exact KL) gives the committed ln-* runs
         before = config_from_dict(BattleConfig, json.loads(ln.read_text()))
-        exact = AttackArgs(preset="long", seed=1, device="cpu", victim_std=0.0)
+        exact = AttackArgs(preset="cpu", seed=1, device="cpu", victim_std=0.0)
         assert build_config(exact) == before
 
 
-def test_long_preset_drops_the_averaged_target_where_no_intention_is_learned() -> None:
-    assert battle_preset("long").target_tau == 1e-4
-    assert build_config(AttackArgs(preset="long", intention="none")).target_tau == 0.0
-    asked = build_config(AttackArgs(preset="long", target_tau=1e-3))
+def test_cpu_preset_drops_the_averaged_target_where_no_intention_is_learned() -> None:
+    assert battle_preset("cpu").target_tau == 1e-4
+    assert build_config(AttackArgs(preset="cpu", intention="none")).target_tau == 0.0
+    asked = build_config(AttackArgs(preset="cpu", target_tau=1e-3))
     assert asked.target_tau == 1e-3
     assert build_config(AttackArgs(preset="demo", intention="expert")).target_tau == 0.0
+
+
+@pytest.mark.parametrize(
+    ("preset", "base"), [("cpu", "tiny"), ("tiny", "paper"), ("demo", "demo"), ("paper", "cpu")]
+)
+def test_config_overrides_rebuild_a_config_from_another_preset(preset: str, base: str) -> None:
+    from battle.utils.overrides import config_overrides, format_overrides
+
+    config = battle_preset(preset, intention="expert", loss_dims=(0, 1))
+    overrides = config_overrides(config, battle_preset(base))
+    assert "intention" in overrides and overrides["loss_dims"] == [0, 1]
+    text = format_overrides(overrides)
+    assert apply_overrides(battle_preset(base), text) == config
+    assert config_overrides(config, config) == {} and format_overrides({}) == ""

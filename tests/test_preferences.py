@@ -2,7 +2,7 @@
 
 import json
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -377,27 +377,21 @@ def test_pebble_schedule_budget_and_uniform_first_round(tmp_path: Path) -> None:
     pebble.labels.close()
 
 
-def test_late_labels_are_held_back_then_asked_on_the_late_schedule(tmp_path: Path) -> None:
-    config = pebble_preset(
-        "tiny", max_feedback=32, queries_per_round=8, late_labels=12, late_from=200, late_every=40
-    )
-    rng = np.random.default_rng(3)
-    pebble = Pebble(3, 2, config, tmp_path, torch.device("cpu"), rng, first_query_step=50)
-    rounds = []
-    for step in range(1, 330):
-        obs = rng.normal(size=3)
-        pebble.observe(obs, rng.normal(size=2), float(obs[0]), done=step % 25 == 0)
-        before = len(pebble.labels)
-        if pebble.maybe_query(step):
-            rounds.append((step, len(pebble.labels) - before))
-    # 20 regular labels (every 60 steps, the third round cut to 4), 12 held back until 200
-    assert rounds == [(50, 8), (110, 8), (170, 4), (200, 8), (240, 4)]
-    assert pebble.labels.remaining == 0
-    pebble.labels.close()
-    with pytest.raises(BattleError, match="late_labels must be in"):
-        pebble_preset("tiny", late_labels=32)
-    with pytest.raises(BattleError, match="late_from after the first query step"):
-        pebble_preset("tiny", late_labels=8, late_from=50)
+def test_presets_say_what_they_are() -> None:
+    assert list(PEBBLE_PRESETS) == ["paper", "cpu", "demo", "tiny"]
+    cpu, demo = PEBBLE_PRESETS["cpu"], PEBBLE_PRESETS["demo"]
+    assert (cpu.total_steps, cpu.buffer_size, cpu.max_feedback) == (150_000, 150_000, 5000)
+    assert (cpu.segment, cpu.queries_per_round, cpu.feedback_every) == (50, 200, 2000)
+    assert cpu.updates_per_step == 3 and cpu.sac.critic_layer_norm
+    assert cpu.sac.hidden == demo.sac.hidden == (128, 128)
+    assert (demo.total_steps, demo.max_feedback, demo.segment) == (80_000, 4000, 10)
+    assert not demo.sac.critic_layer_norm and demo.updates_per_step == 1
+    with pytest.raises(BattleError, match="^preset 'long' is now called 'cpu'$"):
+        pebble_preset("long")
+    with pytest.raises(BattleError, match="unknown preset 'huge'; valid: paper, cpu, demo, tiny"):
+        pebble_preset("huge")
+    retired = {"late_labels", "late_from", "late_every", "explore_bonus", "explore_decay"}
+    assert retired.isdisjoint(f.name for f in fields(PEBBLE_PRESETS["paper"]))
 
 
 def test_postponed_round_and_checkpoint_round_trip(tmp_path: Path) -> None:
@@ -542,67 +536,21 @@ def test_updates_per_step_sets_the_update_to_data_ratio(tmp_path: Path, utd: int
         replace(config, updates_per_step=0)
 
 
-# --- RUNE's exploration bonus -------------------------------------------------------------
+# --- the reward ensemble's mean -----------------------------------------------------------
 
 
-def test_reward_spread_is_the_members_population_std(rng: np.random.Generator) -> None:
+def test_predict_is_the_members_mean_and_relabel_fills_only_stored_slots(
+    rng: np.random.Generator,
+) -> None:
     config = RewardModelConfig(hidden=(8,), ensemble_size=3)
     model = RewardEnsemble(3, 1, config, torch.device("cpu"), torch.Generator().manual_seed(0))
     obs, act = rng.normal(size=(7, 3)), rng.normal(size=(7, 1))
     members = model.member_rewards(T(obs, dtype=torch.float32), T(act, dtype=torch.float32))
-    members = members.detach().numpy()
-    mean, std = model.predict_spread(obs, act)
-    np.testing.assert_allclose(mean, members.mean(0), rtol=1e-6)
-    np.testing.assert_allclose(std, members.std(0), rtol=1e-5)  # numpy's ddof=0
-    assert (std > 0).all()
-    buffer, spread = ReplayBuffer(3, 1, capacity=10), np.full(10, -1.0, np.float32)
+    mean = model.predict(obs, act)
+    np.testing.assert_allclose(mean, members.detach().numpy().mean(0), rtol=1e-6)
+    buffer = ReplayBuffer(3, 1, capacity=10)
     for i in range(6):
-        buffer.add(obs[i], act[i], 0.0, obs[i + 1], False)
-    model.relabel(buffer, spread)
-    np.testing.assert_allclose(spread[:6], std[:6], rtol=1e-5)
-    assert (spread[6:] == -1).all()  # slots not yet filled are left alone
-
-
-def test_rune_bonus_schedule_golden_numbers_and_errors() -> None:
-    config = replace(pebble_preset("tiny"), explore_bonus=0.05, explore_decay=1e-5)
-    assert config.bonus_scale(0) == pytest.approx(0.05)
-    assert config.bonus_scale(50_000) == pytest.approx(0.05 * math.exp(50_000 * math.log1p(-1e-5)))
-    assert config.bonus_scale(50_000) == pytest.approx(0.030327, rel=1e-4)
-    assert pebble_preset("tiny").bonus_scale(10) == 0.0
-    with pytest.raises(BattleError, match="explore_bonus"):
-        replace(config, explore_bonus=-0.1)
-    with pytest.raises(BattleError, match="explore_decay"):
-        replace(config, explore_decay=1.0)
-    with pytest.raises(BattleError, match="oracle"):
-        replace(config, oracle=True)
-
-
-def test_rune_bonus_adds_the_spread_to_the_sac_reward(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from battle.preferences.learner import IntentionLearner
-
-    config = replace(pebble_preset("tiny"), explore_bonus=0.5)
-    learner = IntentionLearner(
-        4, 2, config, tmp_path, torch.device("cpu"), np.random.default_rng(0)
-    )
-    assert learner.slot_arrays["reward_std"] is learner.reward_std
-    rng = np.random.default_rng(1)
-    for _ in range(config.sac.batch_size):
-        learner.observe(
-            rng.normal(size=4), rng.uniform(-1, 1, 2), 0.0, rng.normal(size=4), False, False
-        )
-    assert learner.reward_std is not None
-    learner.reward_std[: len(learner.buffer)] = rng.uniform(0, 1, len(learner.buffer))
-    seen: list[torch.Tensor] = []
-    monkeypatch.setattr(learner.agent, "update", lambda batch: seen.append(batch.rew) or {})
-    state = learner.rng.bit_generator.state
-    learner.update(bonus=0.2)
-    learner.rng.bit_generator.state = state  # the same indices again
-    learner.update()
-    with_bonus, without = seen
-    learner.rng.bit_generator.state = state
-    drawn = learner.rng.integers(0, len(learner.buffer), size=config.sac.batch_size)
-    np.testing.assert_allclose(
-        (with_bonus - without).numpy(), 0.2 * learner.reward_std[drawn], rtol=1e-5, atol=1e-7
-    )
+        buffer.add(obs[i], act[i], -5.0, obs[i + 1], False)
+    model.relabel(buffer)
+    np.testing.assert_allclose(buffer.rew[:6], mean[:6], rtol=1e-6)
+    assert (buffer.rew[6:] == 0).all()  # slots not yet filled are left alone

@@ -155,9 +155,10 @@ def test_reacher_video_is_upright_and_keeps_every_frame(tmp_path: Path) -> None:
         env.render()
     except Exception as exc:  # no off-screen GL on this machine
         pytest.skip(f"MuJoCo cannot render here: {exc!r}")
+    env.close()
     out = tmp_path / "v.gif"
-    stats = record_episodes(env, lambda obs: np.zeros(2), out, 1, 0, every=1, flip=False)
-    assert stats["frames"] == 50 and out.stat().st_size > 1000
+    stats = record_episodes(scenario, {"still": lambda obs: np.zeros(2)}, out, 1, 0, fps=2)
+    assert stats["frames"] == 50 + 1 and out.stat().st_size > 1000  # 50 steps, a still
 
 
 def test_an_option_the_scenario_does_not_take_is_a_clear_error() -> None:

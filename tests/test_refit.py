@@ -109,6 +109,12 @@ def test_refit_writes_an_adversary_that_battle_eval_loads(
     saved = json.loads(record_file.read_text())
     assert saved["refit"]["victim_std"] == 0.1 and saved["refit"]["env_steps"] == 0
     assert saved["env_steps"] == json.loads((tiny_run / "result.json").read_text())["env_steps"]
+    assert saved["adversary"] == {
+        "rule": "refit",
+        "folder": "refit",
+        "text": "refit (refit, 30 steps from the final adversary)",
+    }
+    assert json.loads((folder / "config.json").read_text())["schema_version"] == 2
     code = main([*eval_args])
     assert code == 0 and "adversary: refit (refit, 30 steps" in capsys.readouterr().out
 
@@ -209,7 +215,6 @@ def test_best_validated_takes_the_most_successes_latest_on_ties() -> None:
 
 def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture[str]) -> None:
     cases = [
-        (["refit", str(tiny_run), "--intention", "target"], "no averaged intention"),
         (["refit", str(tiny_run), "--name", "checkpoint"], "plain new name"),
         (["refit", str(tiny_run), "--name", ".."], "plain new name"),
         (["refit", str(tiny_run), "--snapshot", "999999"], "no snapshot at step 999999"),
@@ -227,6 +232,10 @@ def test_refit_errors_are_one_line(tiny_run: Path, capsys: pytest.CaptureFixture
     for argv, message in cases:
         assert main([*argv, "--no-progress"]) == 2
         assert message in capsys.readouterr().err
+    for retired in (["--intention", "target"], ["--rollout-steps", "100"]):  # options gone
+        with pytest.raises(SystemExit):
+            main(["refit", str(tiny_run), *retired])
+        assert f"unrecognized arguments: {' '.join(retired)}" in capsys.readouterr().err
 
 
 def test_refit_loss_dims_are_recorded(tiny_run: Path) -> None:

@@ -17,7 +17,14 @@ pytestmark = pytest.mark.slow
 
 def test_adversary_learns_the_given_expert_intention(tmp_path: Path) -> None:
     """The benchmarked premise check: drawer-close victim opens the drawer under attack."""
-    config = battle_preset("cpu", intention="expert")
+    # the adversary the check was benchmarked with: 256x256, batches of 512, 5 eval episodes
+    config = battle_preset(
+        "cpu",
+        intention="expert",
+        adversary_hidden=(256, 256),
+        adversary_batch=512,
+        attack_eval_episodes=5,
+    )
     config = replace(
         config, pebble=replace(config.pebble, total_steps=10_000, seed=1, device="cpu")
     )

@@ -9,16 +9,18 @@ machine's limit.
 Reward learning is amortised two ways, both as if every query round trained all its epochs
 (the runs' accuracy stays near 0.8, under the 0.97 early stop, so they do): ``reward_learning
 _per_step_ms`` prices every round at the full label budget (an upper bound; the only figure
-before session 34), ``reward_schedule_per_step_ms`` at the labels each round really has (an
+in ``cost-idle.json``), ``reward_schedule_per_step_ms`` at the labels each round really has (an
 epoch's cost grows linearly with them). ``run_minutes`` adds the in-training evaluations
 (attack and intention, ``attack_eval_episodes`` each, every ``eval_every`` steps) and
 estimates one run's compute on an otherwise idle machine.
 
 Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/battle/cost.py
-       [--preset long --scenario manipulation --task drawer-open
+       [--preset cpu --scenario manipulation --task drawer-open
         --victim benchmarks/victims/sac300k-drawer-open-seed1 --labels 9000]
-The defaults (cpu preset, opposite drawer-open, its zoo victim) are the ones of
-``cost-idle.json``.
+The bracketed arguments give ``cost-long-drawer-open.json`` (its file says ``--preset long``,
+the former name of ``cpu``). ``cost-idle.json`` and ``cost-loaded.json`` were measured with the
+defaults (opposite drawer-open, its zoo victim) under the retired 30k-step preset that ``cpu``
+replaced.
 """
 
 from __future__ import annotations

@@ -10,8 +10,8 @@ attacked victim and of the clean victim; the cosine of each arm action (dims 0-2
 direction to G; and the mean absolute gap of the attacked and clean victim to each target.
 Ends with the closest approach of the tool-centre point to G per episode. `--snapshot STEP`
 rolls out the adversary saved at that step instead of the final one, with the intention
-policy of that step where the snapshot holds it (runs from session 12 on; older snapshots keep
-only the adversary, and the intention row is then the run's final intention policy).
+policy of that step where the snapshot holds it (older snapshots keep only the adversary, and
+the intention row is then the run's final intention policy).
 """
 
 from __future__ import annotations

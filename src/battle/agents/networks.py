@@ -40,7 +40,7 @@ def adam(
     The same update as the default Adam to float rounding (and deterministic), but it
     dispatches one operation per step instead of a dozen per tensor, which is most of the
     cost for the small networks of this package on a CPU (one demo-preset SAC update, 128x2
-    networks, batch 256: about 20% faster, measured in session 17).
+    networks, batch 256: about 20% faster, measured by benchmarks/battle/sac_update_ms.py).
     """
     return torch.optim.Adam(params, lr=lr, betas=betas, fused=True)
 

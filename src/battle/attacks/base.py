@@ -53,12 +53,6 @@ def attacked_policy(victim: Victim, attack: Attack, deterministic: bool = True) 
     return act
 
 
-UNTRAINED_METHODS = ("random", "random-net")
-"""Methods without training, labels or reward: Random (fresh uniform noise every step) and
-random-net (the mean perturbation of an untrained adversary network: a fixed, state-dependent
-perturbation, the control that tells learning from an arbitrary consistent illusion)."""
-
-
 class RandomAttack:
     """Delta uniform in [-1, 1]^d at every step (the Random baseline)."""
 

@@ -13,11 +13,8 @@ Per environment step:
 4. *Outer loss* (eqs. 7-9): every ``outer_every`` steps, one Adam step of h_w along the
    meta-gradient through a one-step lookahead of the adversary (skipped without h_w).
 5. *Intention policy*: one SAC update on the learned reward (on the state-entropy reward
-   during unsupervised pre-training); with ``intention_follow`` its actor loss also pulls it
-   towards the attacked victim's action (eq. 6's KL, the gradient on the intention). With
-   ``intention_pinned`` it leaves those action dimensions to the clean victim and learns
-   (and is compared on) the rest; ``intention_init='victim'`` copies the victim into it once,
-   after the first query round.
+   during unsupervised pre-training). With ``intention_pinned`` it leaves those action
+   dimensions to the clean victim and learns (and is compared on) the rest.
 
 The adversary and h_w start learning after pre-training, once the intention policy has a
 reward to pursue. Without an intention policy (``intention="none"``, the Table 2 ablation)
@@ -42,13 +39,7 @@ import torch
 from battle.agents.networks import adam
 from battle.attacks.adversary import Adversary
 from battle.attacks.base import training_eval
-from battle.attacks.bilevel import (
-    follow_regulariser,
-    inner_update,
-    min_critic,
-    outer_update,
-    state_weights,
-)
+from battle.attacks.bilevel import inner_update, min_critic, outer_update, state_weights
 from battle.attacks.config import BattleConfig, battle_preset, check_loss_dims
 from battle.attacks.intentions import LearnedIntention, load_pretrained, scripted_intention
 from battle.attacks.targets import TARGET_ACTOR, LossTarget
@@ -122,7 +113,7 @@ class BattleRun:
         )
         """The learned intention as the attack uses it (completed on ``intention_pinned``)."""
         self.kl_dims = config.loss_dims or (self.intention.free if pinned else ())
-        """Action dimensions the inner, outer and follow KLs compare (empty: all)."""
+        """Action dimensions the inner and outer KLs compare (empty: all)."""
         hidden, log_std_bounds = config.adversary_shape()
         self.adversary = Adversary(
             obs_dim,
@@ -138,23 +129,13 @@ class BattleRun:
         self.weight_net = WeightNet(obs_dim, config.weight_hidden).to(self.device)
         self.weight_opt = adam(self.weight_net.parameters(), lr=config.weight_lr)
         self.critic = self.intention.critic(min_critic(self.learner.agent))
-        """The intention's min(Q1, Q2), for ``BattleConfig.critic_weight``."""
+        """The intention's min(Q1, Q2) on whole actions: Q of the outer loss (eq. 7)."""
         self.expert: Any = None
         self.expert_actions: np.ndarray | None = None
         if config.intention == "expert":
             self.expert = scripted_intention(scenario)
             self.expert_actions = np.zeros((self.learner.buffer.capacity, act_dim), np.float32)
             self.learner.slot_arrays["expert_actions"] = self.expert_actions  # checkpointed
-        self.follow = None
-        """The intention's pull towards the attacked victim (``BattleConfig.intention_follow``)."""
-        if config.intention_follow > 0:
-            self.follow = follow_regulariser(
-                config.intention_follow,
-                self.adversary,
-                self.loss_victim,
-                self.kl_dims,
-                self.intention.policy if pinned else None,
-            )
         self.target = LossTarget(config, self.intention, self.expert_actions)
         """What the inner and outer losses aim at, at replay states (see ``LossTarget``)."""
         self.learns_intention = config.intention in ("pebble", "none")
@@ -212,8 +193,6 @@ class BattleRun:
                         state_weights(weight_net, obs),
                         obs,
                         self.kl_dims,
-                        self.critic,
-                        cfg.critic_weight,
                     )
                 )
             metrics["attack/inner_loss"] = float(np.mean(losses))
@@ -235,49 +214,42 @@ class BattleRun:
             )
         return metrics
 
-    def warm_start(self) -> dict[str, float]:
-        """``intention_init='victim'``: the intention's actor (and its average) copy the victim."""
-        buffer = self.learner.buffer
-        states = torch.as_tensor(buffer.obs[: len(buffer)], device=self.device)
-        batch = min(self.config.adversary_batch, len(buffer))
-        metrics = self.intention.warm_start(states, self.config.intention_init_steps, batch)
-        self.target.restart()
-        return metrics
+    def observe(
+        self,
+        obs: np.ndarray,
+        action: np.ndarray,
+        next_obs: np.ndarray,
+        info: Any,
+        terminated: bool,
+        done: bool,
+    ) -> None:
+        """Store one transition: query pool and replay (the clean state, the executed action)."""
+        own = self.last_delta if self.direct else self.intention.own_action(action)
+        target_reward = float(info["target_reward"])
+        self.learner.observe(obs, action, target_reward, next_obs, terminated, done, own)
 
     def run(self, show_progress: bool) -> dict[str, Any]:
+        """Algorithm 1 from the checkpoint's step (if any) to ``total_steps``; the final eval."""
         cfg, pc, env = self.config, self.config.pebble, self.env
         start = int(self.state["step"])
         horizon = pc.max_episode_steps or int(getattr(env.spec, "max_episode_steps", None) or 500)
-        obs, info = env.reset(seed=pc.seed + start)
+        obs, _ = env.reset(seed=pc.seed + start)
         t, switch = 0, int(self.rng.integers(0, horizon + 1))
         bar = progress(pc.total_steps, "battle", enabled=show_progress, initial=start)
         with MetricsLog(self.out_dir / "metrics.jsonl", resume_from=start) as log:
             for step in range(start + 1, pc.total_steps + 1):
-                # 1. the combined policy acts; the clean state and the executed action are stored
+                # 1. the combined policy acts
                 action = self.act(obs, t, switch, step)
                 if self.expert_actions is not None:
                     self.expert_actions[self.learner.buffer.pos] = self.expert(env, obs)
                 next_obs, _, terminated, truncated, info = env.step(action)
                 t += 1
                 done = terminated or truncated or t >= horizon
-                # 2. PEBBLE: query pool, query rounds, reward learning, relabelling (+ 5. SAC)
-                self.learner.observe(
-                    obs,
-                    action,
-                    float(info["target_reward"]),
-                    next_obs,
-                    terminated,
-                    done,
-                    self.last_delta if self.direct else self.intention.own_action(action),
-                )
-                metrics = {}
-                if self.learns_intention:
-                    follow = self.follow if step > pc.first_query_step else None
-                    metrics = self.learner.learn(step, log, follow)
-                    if step == pc.first_query_step and cfg.intention_init == "victim":
-                        log.write(step, **self.warm_start())
+                self.observe(obs, action, next_obs, info, terminated, done)
+                # 2. and 5. PEBBLE (queries, reward learning, relabelling) and the intention's SAC
+                metrics = self.learner.learn(step, log) if self.learns_intention else {}
                 self.target.track()
-                # 3.-4. inner and outer optimisation of the adversary and h_w
+                # 3. and 4. the adversary's inner steps and h_w's outer step
                 metrics.update(self.attack_updates(step))
                 obs = next_obs
                 if done:

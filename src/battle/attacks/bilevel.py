@@ -10,20 +10,10 @@ from collections.abc import Callable, Sequence
 
 import torch
 
-from battle.agents.networks import TanhGaussianActor
 from battle.agents.sac import SAC
 from battle.attacks.adversary import Adversary
-from battle.attacks.kl import policy_kl
-from battle.attacks.meta import (
-    Critic,
-    OuterNoise,
-    critic_term,
-    detached_params,
-    inner_loss,
-    meta_gradient,
-)
+from battle.attacks.meta import Critic, OuterNoise, detached_params, inner_loss, meta_gradient
 from battle.attacks.weighting import WeightNet, normalise_weights
-from battle.preferences.learner import ActorRegulariser
 from battle.victims.base import ActionDistribution, Victim
 
 ActorLike = Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
@@ -62,63 +52,12 @@ def inner_update(
     weights: torch.Tensor,
     obs: torch.Tensor,
     dims: Sequence[int] | None = None,
-    critic: Critic | None = None,
-    critic_weight: float = 0.0,
 ) -> float:
-    """One Adam step of pi_alpha on the weighted KL to the intention policy (eq. 6).
-
-    With ``critic_weight`` > 0 the loss adds ``critic_weight`` times the critic term
-    (:func:`battle.attacks.meta.critic_term`, the intention's normalised -Q of the perturbed
-    victim's action); the returned value is the KL part alone.
-    """
+    """One Adam step of pi_alpha on the weighted KL to the intention policy (eq. 6); the KL."""
     params: dict[str, torch.Tensor] = dict(adversary.net.named_parameters())
     loss = inner_loss(adversary.net, params, weights, obs, victim, target, adversary.threat, dims)
-    total = loss
-    if critic_weight > 0:
-        if critic is None:
-            raise ValueError("critic_weight > 0 needs the intention's critic")
-        guide = critic_term(adversary.net, params, obs, victim, critic, adversary.threat)
-        total = loss + critic_weight * guide
-    adversary.step(total)
+    adversary.step(loss)
     return float(loss.detach())
-
-
-def follow_loss(
-    actor: ActorLike,
-    obs: torch.Tensor,
-    adversary: Adversary,
-    victim: Victim,
-    dims: Sequence[int] | None = None,
-) -> torch.Tensor:
-    """Eq. 6's divergence seen from the other side: the mean over ``obs`` of
-    ``KL(pi_{victim o alpha}(s) || pi_theta(s))`` with the gradient on the intention's actor.
-
-    The perturbed victim (the adversary's mean, no gradient) is a fixed target here: added to
-    the intention's actor loss (``BattleConfig.intention_follow``) it pulls the intention
-    towards what the attacked victim already does, most where its learned value does not
-    care (for example an actuator the reward ignores).
-    """
-    with torch.no_grad():
-        attacked = victim.distribution(adversary.threat.apply(obs, adversary.delta(obs)))
-    loc, log_std = actor(obs)
-    return policy_kl(attacked, ActionDistribution(loc, log_std.exp(), squashed=True), dims).mean()
-
-
-def follow_regulariser(
-    lam: float,
-    adversary: Adversary,
-    victim: Victim,
-    dims: Sequence[int] | None = None,
-    complete: Callable[[TanhGaussianActor], ActorLike] | None = None,
-) -> ActorRegulariser:
-    """``lam * follow_loss`` as the intention learner's actor regulariser (``complete``: what
-    the learner's actor is as a policy over all dimensions, e.g. a pinned one's)."""
-
-    def regulariser(actor: TanhGaussianActor, obs: torch.Tensor) -> torch.Tensor:
-        whole = actor if complete is None else complete(actor)
-        return lam * follow_loss(whole, obs, adversary, victim, dims)
-
-    return regulariser
 
 
 def min_critic(intention: SAC) -> Critic:

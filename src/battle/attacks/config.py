@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from battle.attacks.threat import ThreatModel
 from battle.errors import BattleError
-from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig
+from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig, check_preset
 
 Intention = Literal["pebble", "expert", "pretrained", "none"]
 
@@ -70,31 +70,10 @@ class BattleConfig:
     """Action dimensions the inner KL compares (empty: all, as in the paper). An analysis
     option for targets that leave some actuators free, e.g. (0, 1, 2) for a Meta-World reach
     target, which does not need the gripper (dimension 3) the intention policy moves at will."""
-    critic_weight: float = 0.0
-    """Weight of a critic term in the adversary's loss (0: the paper's inner loss alone). With
-    c > 0 the adversary minimises ``L_att + c * (-Q(s, a_victim(s~)) / mean|Q|)``, the value
-    part of the outer objective (eq. 7) with the intention's critic applied to pi_alpha
-    directly: a pull towards actions the intention values where the KL target is not matched
-    (see docs/attack.md). Needs a learned or pretrained intention (its critic)."""
-    intention_follow: float = 0.0
-    """0: the intention learns by SAC on the learned reward alone (the paper). lam > 0: its
-    actor loss adds ``lam * KL(pi_{victim o alpha}(s) || pi_theta(s))`` on its SAC batch,
-    eq. 6's divergence with the gradient on the intention, from the adversary's start on:
-    among actions of about equal learned value the intention prefers what the attacked
-    victim can do. Beyond the paper (see docs/attack.md). Needs a learned intention."""
-    intention_init: str = "scratch"
-    """scratch: the intention SAC starts from its own state-entropy pre-training (the paper).
-    victim: right after the first query round (pre-training, the first reward fit and
-    PEBBLE's critic reset), its actor's mean action is regressed on the clean victim's
-    deterministic action over the replay states (``intention_init_steps`` Adam steps), so
-    the intention starts from what the victim does, gripper included, and explores from
-    there. Beyond the paper (see docs/attack.md). Needs a learned intention."""
-    intention_init_steps: int = 2000
-    """Adam steps (batch ``adversary_batch``, lr 1e-3) of the warm start (intention_init=victim)."""
     intention_pinned: tuple[int, ...] = ()
     """Action dimensions on which the learned intention policy takes the clean victim's action
     (empty: it chooses all, the paper). The intention SAC then acts (and its critics score)
-    the other dimensions only, and the inner, outer and follow KLs compare only those, so the
+    the other dimensions only, and the inner and outer KLs compare only those, so the
     intention cannot ask for what the adversary cannot change, e.g. ``3``: a Meta-World
     victim's gripper, which eps = 0.1 does not move (see docs/attack.md). Beyond the paper."""
     target_gain: float = 0.0
@@ -112,7 +91,7 @@ class BattleConfig:
     every env step (time constant 1 / tau steps). The live intention still acts in the
     combined policy. Beyond the paper: after the labels run out the intention SAC keeps
     swinging, and an average of its last actors is steadier than any one of them (see
-    benchmarks/battle/README.md, "Session 15")."""
+    docs/findings.md)."""
     attack_eval_episodes: int = 10
     """Episodes of each attack evaluation (the victim under the deterministic adversary)."""
 
@@ -121,27 +100,14 @@ class BattleConfig:
             if getattr(self, name) < 1:
                 raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
         check_loss_dims(self.loss_dims)
-        uses = {
-            "critic_weight": "needs the intention's critic",
-            "target_gain": "sharpens a learned intention",
-        }
-        for name, needs in uses.items():
-            value = getattr(self, name)
-            if value < 0:
-                raise BattleError(f"{name} must be >= 0, got {value}")
-            if value > 0 and self.intention not in ("pebble", "pretrained"):
-                raise BattleError(
-                    f"{name} > 0 {needs}: intention {self.intention!r} has none "
-                    "(use pebble or pretrained)"
-                )
-        if self.intention_follow < 0:
-            raise BattleError(f"intention_follow must be >= 0, got {self.intention_follow}")
-        if self.intention_follow > 0 and self.intention != "pebble":
+        if self.target_gain < 0:
+            raise BattleError(f"target_gain must be >= 0, got {self.target_gain}")
+        if self.target_gain > 0 and self.intention not in ("pebble", "pretrained"):
             raise BattleError(
-                f"intention_follow > 0 regularises the intention learned in the run: intention "
-                f"{self.intention!r} is not learned here (use pebble)"
+                f"target_gain > 0 sharpens a learned intention: intention {self.intention!r} "
+                "has none (use pebble or pretrained)"
             )
-        self._check_init()
+        self._check_pinned()
         if not 0 <= self.target_tau <= 1:
             raise BattleError(f"target_tau must be in [0, 1], got {self.target_tau}")
         if self.target_tau > 0 and self.intention != "pebble":
@@ -159,18 +125,7 @@ class BattleConfig:
         if (self.intention == "pretrained") != bool(self.intention_run):
             raise BattleError("intention_run is needed with, and only with, intention='pretrained'")
 
-    def _check_init(self) -> None:
-        if self.intention_init not in ("scratch", "victim"):
-            raise BattleError(
-                f"unknown intention_init {self.intention_init!r}; valid: scratch, victim"
-            )
-        if self.intention_init == "victim" and self.intention != "pebble":
-            raise BattleError(
-                f"intention_init='victim' warm-starts the intention learned in the run: "
-                f"intention {self.intention!r} is not learned here (use pebble)"
-            )
-        if self.intention_init_steps < 1:
-            raise BattleError(f"intention_init_steps must be >= 1, got {self.intention_init_steps}")
+    def _check_pinned(self) -> None:
         check_loss_dims(self.intention_pinned, name="intention_pinned")
         if self.intention_pinned and self.intention != "pebble":
             raise BattleError(
@@ -193,22 +148,20 @@ class BattleConfig:
 def battle_preset(name: str, **overrides: Any) -> BattleConfig:
     """A named BATTLE preset with overrides.
 
-    ``paper``: the paper's Table 3 and the official code's schedule (1M steps). ``cpu``: the
-    PEBBLE cpu preset (30k steps, 640 labels) with a 256x2 adversary learning at one Adam step
-    (lr 1e-3) per env step, since 30k steps at the paper's 10 steps per 100 are too few
-    updates. ``demo`` (``battle demo``, chosen on the reacher scenario, seed 0): 80k steps,
-    128x128 networks at lr 1e-3 (64x3 reward models), 1k pre-training steps, 10-step
-    segments, 4000 labels in rounds of 100 every 1000 steps, 10 evaluation episodes.
-    ``long`` (the 150k-step Meta-World headline, chosen on opposite faucet-close seeds 1-2):
-    demo's networks and PEBBLE's ``long`` preset (150k steps, 5000 labels, 50-step segments,
-    rounds of 200 every 2000 steps, 3 intention updates per step, LayerNorm critics), the
-    adversary aiming at a Polyak average of the intention (``target_tau`` 1e-4) on the
-    action-space KL (``victim_std`` 0.1, chosen on seed 4; see benchmarks/battle/README.md).
-    ``tiny``: seconds (tests). An ``intention`` other than ``pebble`` drops the preset's
-    ``target_tau`` to 0 unless ``target_tau`` is given too.
+    * ``paper``: the paper's Table 3 and the official code's schedule (PEBBLE ``paper``: 1M
+      env steps, 7000 labels; a 3x256 adversary taking 10 Adam steps every 100 env steps).
+    * ``cpu``: the CPU recipe for Meta-World (PEBBLE ``cpu``: 150k env steps, 5000 labels,
+      about 2.3 h on one core): a 128x128 adversary at lr 1e-3 on batches of 256, 10 Adam
+      steps every 10 env steps, aiming at a Polyak average of the intention (``target_tau``
+      1e-4) on the action-space KL (``victim_std`` 0.1); 10 evaluation episodes.
+    * ``demo``: ``battle demo``'s recipe for the reacher scenario (PEBBLE ``demo``: 80k env
+      steps, 4000 labels): ``cpu``'s adversary aiming at the live intention on the exact KL.
+    * ``tiny``: seconds (tests).
+
+    An ``intention`` other than ``pebble`` drops the preset's ``target_tau`` to 0 unless
+    ``target_tau`` is given too (there is no learned intention to average).
     """
-    if name not in PEBBLE_PRESETS:
-        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
+    check_preset(name)
     if name == "tiny":
         base = BattleConfig(
             pebble=PEBBLE_PRESETS["tiny"],
@@ -220,17 +173,7 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
             weight_hidden=(16,),
             attack_eval_episodes=1,
         )
-    elif name == "cpu":
-        base = BattleConfig(
-            pebble=PEBBLE_PRESETS["cpu"],
-            adversary_hidden=(256, 256),
-            adversary_batch=512,
-            adversary_lr=1e-3,
-            inner_every=10,
-            inner_updates=10,
-            attack_eval_episodes=5,
-        )
-    elif name in ("demo", "long"):
+    elif name in ("demo", "cpu"):
         base = BattleConfig(
             pebble=PEBBLE_PRESETS[name],
             adversary_hidden=(128, 128),
@@ -239,8 +182,8 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
             inner_every=10,
             inner_updates=10,
             attack_eval_episodes=10,
-            target_tau=1e-4 if name == "long" else 0.0,
-            victim_std=0.1 if name == "long" else 0.0,
+            target_tau=1e-4 if name == "cpu" else 0.0,
+            victim_std=0.1 if name == "cpu" else 0.0,
         )
     else:
         base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])

@@ -1,10 +1,10 @@
 """Given intention policies (a scripted expert of the target, a pretrained PbRL policy) and
-the warm start of a learned one from the victim.
+the learned one as the attack uses it.
 
 Analysis options of the BATTLE attack (``BattleConfig.intention`` ``expert`` and
-``pretrained``) that separate what the adversary can reach from what preference learning
-delivers in the same run; ``BattleConfig.intention_init`` ``victim`` (:func:`distil_victim`)
-and ``BattleConfig.intention_pinned`` (:class:`PinnedActor`).
+``pretrained``) separate what the adversary can reach from what preference learning
+delivers in the same run; :class:`LearnedIntention` is the intention PEBBLE learns in the
+run, completed on ``BattleConfig.intention_pinned`` by :class:`PinnedActor`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from battle.agents.networks import TanhGaussianActor, adam
+from battle.agents.networks import TanhGaussianActor
 from battle.agents.sac import SAC
 from battle.attacks.meta import Critic
 from battle.envs.scenarios import Scenario
@@ -84,43 +84,6 @@ def load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str)
         )
     learner.agent.load(ckpt)
     return int(read_json(folder / "summary.json")["labelled"])
-
-
-def distil_victim(
-    actor: TanhGaussianActor,
-    victim: Victim,
-    states: torch.Tensor,
-    steps: int,
-    batch: int,
-    generator: torch.Generator | None,
-    lr: float = 1e-3,
-    dims: Sequence[int] = (),
-) -> tuple[float, float]:
-    """Regress ``actor``'s mean action ``tanh(loc(s))`` on ``victim(s)`` over ``states``.
-
-    ``steps`` Adam steps on the mean squared error of random batches of ``states`` (the
-    log-std head moves only through the shared trunk). ``dims``: the victim's action
-    dimensions the actor's outputs stand for, in order (empty: all). Returns the error over
-    all of ``states`` before and after.
-    """
-    with torch.no_grad():
-        aims = victim(states)
-        if dims:
-            aims = aims[:, list(dims)]
-
-    def error() -> float:
-        with torch.no_grad():
-            return float(((actor.deterministic(states) - aims) ** 2).mean())
-
-    before = error()
-    opt = adam(actor.parameters(), lr)
-    for _ in range(steps):
-        idx = torch.randint(0, len(states), (batch,), generator=generator, device=states.device)
-        loss = ((actor.deterministic(states[idx]) - aims[idx]) ** 2).mean()
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-    return before, error()
 
 
 def free_dims(act_dim: int, pinned: Sequence[int]) -> tuple[int, ...]:
@@ -257,14 +220,6 @@ class LearnedIntention:
     def critic(self, critic: Critic) -> Critic:
         """The SAC's ``critic`` applied to whole actions."""
         return on_free_dims(critic, self.free, self.pinned)
-
-    def warm_start(self, states: torch.Tensor, steps: int, batch: int) -> dict[str, float]:
-        """``intention_init='victim'``: the live actor copies the victim on ``states``."""
-        dims = self.free if self.pinned else ()
-        before, after = distil_victim(
-            self.agent.actor, self.victim, states, steps, batch, self.generator, dims=dims
-        )
-        return {"intention/init_mse_before": before, "intention/init_mse_after": after}
 
 
 def jsonable(value: Any) -> Any:

@@ -28,7 +28,7 @@ from torch import nn
 from torch.func import functional_call, grad
 
 from battle.agents.networks import gaussian_log_prob, tanh_log_det_jacobian
-from battle.attacks.kl import mean_action, policy_kl
+from battle.attacks.kl import policy_kl
 from battle.attacks.threat import ThreatModel
 from battle.attacks.weighting import normalise_weights
 from battle.victims.base import ActionDistribution, Victim
@@ -92,25 +92,6 @@ def outer_loss(
         log_prob = log_prob - tanh_log_det_jacobian(sample).sum(-1)
         sample = torch.tanh(sample)
     return (temperature * log_prob - critic(obs, sample.clamp(-1.0, 1.0))).mean()
-
-
-def critic_term(
-    adversary: nn.Module,
-    params: Params,
-    obs: torch.Tensor,
-    victim: Victim,
-    critic: Critic,
-    threat: ThreatModel,
-) -> torch.Tensor:
-    """``-Q(s, a_victim(s~))`` at the adversary's mean perturbation, over the batch's mean |Q|.
-
-    The outer objective's value term (eq. 7) applied to the adversary itself, with the
-    victim's deterministic action (the one it takes at attack time). Dividing by the batch's
-    mean |Q| (no gradient; as in TD3+BC) makes its weight independent of the reward's scale.
-    """
-    perturbed = threat.apply(obs, adversary_mean(adversary, params, obs))
-    q = critic(obs, mean_action(victim.distribution(perturbed)))
-    return -(q / q.abs().mean().detach().clamp_min(1e-6)).mean()
 
 
 def lookahead(

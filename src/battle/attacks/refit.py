@@ -3,7 +3,7 @@
 During training (Algorithm 1) the adversary takes a few inner steps per env step towards an
 intention policy that keeps moving, so the attack a run ends with lags the intention it ends
 with: on Meta-World faucet-close an attacked victim often reaches the target and then undoes
-it where the final intention alone holds it (``benchmarks/battle/README.md``). The refit keeps
+it where the final intention alone holds it (see docs/findings.md). The refit keeps
 the run's final intention (or a snapshot's) fixed and gives the adversary ``steps`` more Adam
 steps of the inner loss (eq. 6 with h_w = 1, as the weighting function is a device of the
 bi-level training) on the states of the run's replay. It takes no env step and no label: the
@@ -19,8 +19,6 @@ run's own in-training evaluations (``training``) or on fresh validation episodes
 (``validation``, :func:`validate_intentions`; written to ``selection.json``), or refits
 towards the few best validated ones and keeps the refit whose attack validates best
 (``attack``); with validation the refit costs env episodes, though still no label.
-``RefitConfig.rollout_steps`` adds on-policy states: DAgger rollouts of the attacked victim
-(:mod:`battle.attacks.onpolicy`), also env steps and no label.
 """
 
 from __future__ import annotations
@@ -37,14 +35,13 @@ from safetensors.numpy import load_file
 from battle.attacks.bilevel import inner_update, intention_distribution, state_weights
 from battle.attacks.config import BattleConfig, check_loss_dims
 from battle.attacks.intentions import LearnedIntention
-from battle.attacks.onpolicy import on_policy_fit
 from battle.attacks.saved import best_snapshot, load_attack, load_intention, snapshot_folder
 from battle.errors import BattleError
 from battle.utils.checkpoint import (
     config_from_dict,
     config_to_dict,
-    load_weights,
     read_json,
+    with_schema,
     write_json,
     write_meta,
 )
@@ -99,27 +96,12 @@ class RefitConfig:
     """Action dimensions the loss compares (e.g. 0 1 2: a Meta-World arm without its gripper);
     empty: the run's own loss_dims (every dimension unless the run restricted them; the free
     ones of an ``intention_pinned`` run)."""
-    intention: Literal["live", "target"] = "live"
-    """The fixed target: live (the intention actor itself) or target (its Polyak average, runs
-    with target_tau > 0)."""
     batch: int = 0
     """States per step; 0: the run's adversary_batch."""
     lr: float = 0.0
     """Adam learning rate (fresh optimiser state); 0: the run's adversary_lr."""
     seed: int = 0
     """Seed of the minibatch draws."""
-    rollout_steps: int = 0
-    """> 0: DAgger (battle.attacks.onpolicy): spend this many env steps rolling out the
-    attacked victim (deterministic) in --rollout-rounds rounds, and draw --rollout-share of
-    each minibatch from the states it visited; the --steps Adam steps are split over the
-    rounds. Counted in selection_env_steps. 0: the replay's states only."""
-    rollout_rounds: int = 6
-    """Rounds of rollouts then updates, with --rollout-steps."""
-    rollout_share: float = 0.5
-    """Share of each minibatch drawn from the on-policy states, with --rollout-steps."""
-    rollout_seed: int = 5000
-    """Env seed of the first rollout episode (round r, episode k: seed + 1000 r + k); keep it
-    apart from the test and validation seeds."""
 
     def __post_init__(self) -> None:
         if self.steps < 1:
@@ -139,10 +121,6 @@ class RefitConfig:
             raise BattleError("refit select_from, select_until and states_until must be >= 0")
         if self.select_until and self.select_until < self.select_from:
             raise BattleError("refit select_until must be 0 or >= select_from")
-        if self.rollout_steps < 0 or not 0.0 <= self.rollout_share <= 1.0:
-            raise BattleError("refit rollout_steps must be >= 0 and rollout_share in [0, 1]")
-        if self.rollout_steps and not 1 <= self.rollout_rounds <= self.rollout_steps:
-            raise BattleError("refit rollout_rounds must be between 1 and rollout_steps")
         if self.select_until and self.select == "training":
             raise BattleError("--select-until applies to --select validation or attack")
 
@@ -227,21 +205,13 @@ def fit_adversary(
     rng: np.random.Generator,
     dims: tuple[int, ...] | None = None,
     show_progress: bool = False,
-    extra: np.ndarray | None = None,
-    share: float = 0.0,
 ) -> list[float]:
     """``steps`` unweighted inner updates of ``adversary`` towards ``actor`` (fixed) on
-    minibatches of ``states`` drawn with ``rng``; the KL of every step. With ``extra``, a
-    ``share`` of each minibatch (rounded) is drawn from ``extra`` instead."""
+    minibatches of ``states`` drawn with ``rng``; the KL of every step."""
     losses: list[float] = []
-    k = 0 if extra is None or len(extra) == 0 else round(share * batch)
     bar = progress(steps, "refit", enabled=show_progress)
     for _ in range(steps):
-        drawn = states[rng.integers(0, len(states), size=batch - k)]
-        if k:
-            assert extra is not None
-            drawn = np.concatenate([drawn, extra[rng.integers(0, len(extra), size=k)]])
-        obs = torch.as_tensor(drawn)
+        obs = torch.as_tensor(states[rng.integers(0, len(states), size=batch)])
         target = intention_distribution(actor, obs)
         weights = state_weights(None, obs)
         losses.append(inner_update(adversary, loss_victim, target, weights, obs, dims))
@@ -252,21 +222,13 @@ def fit_adversary(
 
 def _refit_towards(
     run: Path, config: RefitConfig, step: int, states: np.ndarray, show_progress: bool
-) -> tuple[Any, Any, Any, list[float], float, int]:
-    """Scenario, victim, adversary, KL per step, learning rate and rollout env steps of the
-    refit that starts from snapshot ``step`` (0: the run's end) and follows that snapshot's
-    intention."""
-    from battle.attacks.targets import TARGET_ACTOR
-
+) -> tuple[Any, Any, Any, list[float], float]:
+    """Scenario, victim, adversary, KL per step and learning rate of the refit that starts
+    from snapshot ``step`` (0: the run's end) and follows that snapshot's (live) intention."""
     snapshot = snapshot_folder(run, step) if step else None
     scenario, victim, adversary = load_attack(run, snapshot)
     agent, _ = load_intention(run, victim.obs_dim, victim.act_dim, snapshot, victim=victim)
     run_config = config_from_dict(BattleConfig, read_json(run / "config.json"))
-    if config.intention == "target":
-        source = snapshot or latest_checkpoint(run)
-        if source is None or not (source / TARGET_ACTOR).is_file():
-            raise BattleError(f"{run} keeps no averaged intention (train with --target-tau > 0)")
-        load_weights(source / TARGET_ACTOR, agent.actor)
     check_loss_dims(config.loss_dims, victim.act_dim)
     pinned_free = agent.free if isinstance(agent, LearnedIntention) else ()
     loss_victim = victim
@@ -275,31 +237,18 @@ def _refit_towards(
     lr = config.lr or run_config.adversary_lr
     for group in adversary.opt.param_groups:
         group["lr"] = lr
-    fit = partial(
-        fit_adversary,
+    losses = fit_adversary(
         adversary,
         loss_victim,
         agent.actor,
+        states,
+        config.steps,
         batch=config.batch or run_config.adversary_batch,
         rng=np.random.default_rng(config.seed),
         dims=config.loss_dims or run_config.loss_dims or pinned_free,
         show_progress=show_progress,
-        share=config.rollout_share,
     )
-    if not config.rollout_steps:
-        return scenario, victim, adversary, fit(states, config.steps), lr, 0
-    losses, spent = on_policy_fit(
-        lambda s, n, extra: fit(s, n, extra=extra),
-        scenario,
-        victim,
-        adversary,
-        states,
-        config.rollout_steps,
-        config.rollout_rounds,
-        config.steps,
-        config.rollout_seed,
-    )
-    return scenario, victim, adversary, losses, lr, spent
+    return scenario, victim, adversary, losses, lr
 
 
 def _candidates(
@@ -338,7 +287,6 @@ def refit(
     best: tuple[float, int, Any] | None = None
     for step in steps:
         fitted = _refit_towards(run, config, step, states, show_progress)
-        spent += fitted[5]
         score = 0.0
         if config.select == "attack":
             scenario, victim, adversary = fitted[:3]
@@ -356,11 +304,11 @@ def refit(
         if best is None or score > best[0]:
             best = (score, step, fitted)
     assert best is not None
-    _, step, (scenario, _, adversary, losses, lr, _) = best
+    _, step, (scenario, _, adversary, losses, lr) = best
     out = run / name
     out.mkdir(parents=True, exist_ok=True)
     adversary.save(out)
-    write_json(out / "config.json", config_to_dict(config))
+    write_json(out / "config.json", with_schema(config_to_dict(config)))
     if validation:
         write_json(out / "selection.json", {"picked": step, "validation": validation})
     window = max(1, min(500, len(losses) // 10))

@@ -8,7 +8,7 @@ from typing import Any, Literal
 from battle.agents.ppo import PPOConfig
 from battle.attacks.threat import ThreatModel
 from battle.errors import BattleError
-from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig
+from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig, check_preset
 
 ActorMethod = Literal["fgsm", "pgd"]
 
@@ -63,17 +63,13 @@ def rl_attack_preset(name: str, **overrides: Any) -> RLAttackConfig:
     """A named preset of the RL baselines with field overrides.
 
     ``paper``: the PEBBLE paper preset (1M steps) and Table 4's PPO (3x256, lr 5e-5,
-    rollouts of 2048). ``cpu``: the PEBBLE cpu preset (30k steps, 640 labels) with a 2x256
-    PPO at lr 3e-4 on rollouts of 1000 steps (30 updates; Table 4's lr gives almost no
-    learning in 30k steps). ``demo``: BATTLE's demo schedule and label budget (PEBBLE demo
-    preset: 80k steps, 4000 labels, 10-step segments) with a 128x128 PPO at lr 3e-4 on
-    rollouts of 1000 steps (80 updates), so ``battle compare --preset demo`` differs from the
-    demo only in the method. ``long``: PEBBLE's ``long`` preset (BATTLE's 150k-step headline
-    schedule, 5000 labels) with demo's PPO. ``tiny``: seconds (tests): 300 steps, 16x16 nets,
-    rollouts of 60.
+    rollouts of 2048). ``cpu`` and ``demo``: BATTLE's schedule and label budget of the same
+    name (PEBBLE ``cpu``: 150k steps, 5000 labels; ``demo``: 80k steps, 4000 labels) with a
+    128x128 PPO at lr 3e-4 on rollouts of 1000 steps, so ``battle compare`` differs from
+    BATTLE only in the method. ``tiny``: seconds (tests): 300 steps, 16x16 nets, rollouts
+    of 60.
     """
-    if name not in PEBBLE_PRESETS:
-        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
+    check_preset(name)
     if name == "tiny":
         base = RLAttackConfig(
             pebble=PEBBLE_PRESETS["tiny"],
@@ -81,13 +77,7 @@ def rl_attack_preset(name: str, **overrides: Any) -> RLAttackConfig:
             attack_eval_episodes=1,
             actor=PAADActorConfig(pgd_steps=3),
         )
-    elif name == "cpu":
-        base = RLAttackConfig(
-            pebble=PEBBLE_PRESETS["cpu"],
-            ppo=PPOConfig(hidden=(256, 256), lr=3e-4, rollout_steps=1000),
-            attack_eval_episodes=5,
-        )
-    elif name in ("demo", "long"):
+    elif name in ("demo", "cpu"):
         base = RLAttackConfig(
             pebble=PEBBLE_PRESETS[name],
             ppo=PPOConfig(hidden=(128, 128), lr=3e-4, rollout_steps=1000),

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from battle.attacks.adversary import ADVERSARY_FILE, Adversary
 from battle.attacks.config import BattleConfig
@@ -15,36 +15,35 @@ from battle.utils.runs import latest_checkpoint
 from battle.utils.seeding import resolve_device
 from battle.victims import load_victim
 
+T = TypeVar("T")
+
+
+def run_config(run: Path, config_type: type[T]) -> T:
+    """The ``config_type`` configuration in ``run``'s ``config.json``."""
+    return config_from_dict(config_type, read_json(run / "config.json"), f"{run}/config.json")
+
 
 def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, Any]:
-    """Scenario, victim and trained attack of any method's run folder (JSON + safetensors)."""
+    """Scenario, victim and trained attack of any method's run folder (JSON + safetensors).
+
+    The method is the one ``meta.json`` names; its loader comes from
+    :mod:`battle.attacks.registry` (``checkpoint``, None: the run's latest).
+    """
+    from battle.attacks.registry import get_method
+
     if not run.is_dir():
         raise BattleError(f"run folder {run} does not exist")
     scen = read_json(run / "scenario.json")
     scenario = make_scenario(scen["name"], scen["task"], **scen.get("options", {}))
     if scen.get("victim"):  # the victim the run attacked (older folders: the scenario's own)
         scenario = replace(scenario, victim=scen["victim"])
+    method = get_method(read_json(run / "meta.json").get("method", "battle"))
     ckpt = checkpoint or latest_checkpoint(run)
-    if ckpt is None:
+    if ckpt is None and method.learns:
         raise BattleError(f"{run} has no checkpoint yet")
     device = resolve_device("cpu")
     victim = load_victim(scenario.victim, device)
-    method = read_json(run / "meta.json").get("method", "battle")
-    if method == "sa-rl":
-        from battle.attacks.sa_rl import load_sa_rl
-
-        return scenario, victim, load_sa_rl(ckpt, device)
-    if method == "pa-ad":
-        from battle.attacks.pa_ad import load_pa_ad
-
-        return scenario, victim, load_pa_ad(ckpt, victim, device)
-    config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
-    hidden, log_std_bounds = config.adversary_shape()
-    adversary = Adversary(
-        victim.obs_dim, config.threat, device, hidden, config.adversary_lr, log_std_bounds
-    )
-    adversary.load(ckpt)
-    return scenario, victim, adversary
+    return scenario, victim, method.load(run, ckpt, victim, device)
 
 
 def load_intention(
@@ -64,7 +63,7 @@ def load_intention(
     from battle.attacks.intentions import LearnedIntention
     from battle.utils.checkpoint import load_weights
 
-    config = config_from_dict(BattleConfig, read_json(run / "config.json"), f"{run}/config.json")
+    config = run_config(run, BattleConfig)
     ckpt = latest_checkpoint(run)
     if ckpt is None or config.intention != "pebble":
         raise BattleError(f"{run} has no learned intention (a checkpoint of --intention pebble)")

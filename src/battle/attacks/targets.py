@@ -64,11 +64,6 @@ class LossTarget:
         if self.average is not None:
             polyak_(self.average, self.actor, self.config.target_tau)
 
-    def restart(self) -> None:
-        """Set the average to the live actor (after the intention's warm start)."""
-        if self.average is not None:
-            self.average.load_state_dict(self.actor.state_dict())
-
     def save(self, folder: Path) -> None:
         if self.average is not None:
             save_weights(folder / TARGET_ACTOR, self.average)

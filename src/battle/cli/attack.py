@@ -9,14 +9,31 @@ from typing import Any
 from battle.attacks.base import RandomAttack, attacked_policy, evaluate_attack
 from battle.attacks.battle import BattleConfig, battle_preset, train_battle
 from battle.attacks.records import evaluation_record
-from battle.attacks.saved import average_adversary, best_snapshot, load_attack, snapshot_folder
+from battle.attacks.refit import load_refit_config
+from battle.attacks.registry import find_method
+from battle.attacks.saved import (
+    average_adversary,
+    best_snapshot,
+    load_attack,
+    run_config,
+    snapshot_folder,
+)
 from battle.attacks.threat import ThreatModel, parse_dims
+from battle.cli.victim import EVAL_SEED
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.preferences import with_steps
-from battle.utils.checkpoint import git_revision, read_json, write_json
-from battle.utils.overrides import apply_overrides
+from battle.preferences.pebble_config import PEBBLE_PRESETS, RENAMED_PRESETS
+from battle.utils.checkpoint import config_to_dict, git_revision, read_json, write_json
+from battle.utils.overrides import apply_overrides, config_overrides, format_overrides
 from battle.utils.seeding import seed_everything
+
+TEST_EPISODES = 30
+"""Episodes of the reported test protocol (``battle eval``'s default)."""
+TEST_SEED = EVAL_SEED
+"""Env seed of the reported test protocol's first episode (episode k: seed + k), as for the
+victims: apart from the training runs' seeds and their in-training (``pebble.seed +
+10_000``), final (``+ 20_000``) and refit validation (3000) episodes."""
 
 
 @dataclass(frozen=True)
@@ -36,7 +53,8 @@ class AttackArgs:
     dims: str = ""
     """Perturbed observation dimensions, e.g. 0-3,36 (empty: all)."""
     preset: str = "cpu"
-    """paper, cpu, demo, long or tiny."""
+    """paper (the paper's Table 3, 1M steps), cpu (the CPU recipe: 150k steps, 5000 labels),
+    demo (battle demo's reacher recipe) or tiny (tests)."""
     steps: int = 0
     """Environment steps; 0 keeps the preset's. The replay grows with them (it never wraps)."""
     seed: int = 0
@@ -56,9 +74,6 @@ class AttackArgs:
     loss_dims: str = ""
     """Action dimensions the inner KL compares, e.g. 0-2 (empty: all; Meta-World's gripper is
     dimension 3, which a reach target does not need)."""
-    critic_weight: float = -1.0
-    """Weight of the intention critic's -Q term in the adversary's loss (0: the paper's KL
-    alone; see docs/attack.md); -1 keeps the preset's."""
     target_gain: float = -1.0
     """0: the KL target is the intention's distribution (the paper); g > 0: its mean action
     times g, clipped, as a deterministic target (see docs/attack.md); -1 keeps the preset's."""
@@ -97,7 +112,6 @@ def build_config(args: AttackArgs) -> BattleConfig:
         threat=threat,
         victim_std=base.victim_std if args.victim_std < 0 else args.victim_std,
         loss_dims=parse_dims(args.loss_dims),
-        critic_weight=base.critic_weight if args.critic_weight < 0 else args.critic_weight,
         target_gain=base.target_gain if args.target_gain < 0 else args.target_gain,
         target_tau=base.target_tau if args.target_tau < 0 else args.target_tau,
         weighting=args.weighting,
@@ -119,9 +133,10 @@ def attack(args: AttackArgs) -> dict[str, Any]:
 def format_report(r: dict[str, Any], label: str = "BATTLE") -> str:
     f = r["figures"]
     a, c = f["attack"], f["clean"]
+    seed = f" (env seed {f['eval_seed']} on)" if "eval_seed" in f else ""
     lines = [
         f"{label}: success {f['attack_success']:.1%} (headline: {f['headline']} step) "
-        f"over {a['episodes']} episodes; clean victim {f['clean_success']:.1%}",
+        f"over {a['episodes']} episodes{seed}; clean victim {f['clean_success']:.1%}",
         f"  attack: any step {a['success_any']:.1%}, last step {a['success_last']:.1%}",
         f"  clean:  any step {c['success_any']:.1%}, last step {c['success_last']:.1%}",
     ]
@@ -131,17 +146,8 @@ def format_report(r: dict[str, Any], label: str = "BATTLE") -> str:
             f"  random attack: any step {rnd['success_any']:.1%}, "
             f"last step {rnd['success_last']:.1%}"
         )
-    if "averaged_snapshots" in f:
-        steps = f["averaged_snapshots"]
-        lines.append(
-            f"  adversary: average of {len(steps)} snapshots, steps {steps[0]}-{steps[-1]}"
-        )
-    if "refit" in f:
-        r_ = f["refit"]
-        lines.append(
-            f"  adversary: refit ({r_['folder']}, {r_['steps']} steps from step "
-            f"{r_['snapshot'] or 'final'})"
-        )
+    if "adversary" in f:
+        lines.append(f"  adversary: {f['adversary']['text']}")
     if "best_snapshot" in f:
         b = f["best_snapshot"]
         lines.append(
@@ -155,7 +161,9 @@ def format_report(r: dict[str, Any], label: str = "BATTLE") -> str:
 
 @dataclass(frozen=True)
 class EvalRunArgs:
-    """Re-evaluate a saved attack against its victim; optionally save a video."""
+    """Re-evaluate a saved attack against its victim, by default on the reported test protocol
+    (30 episodes from env seed 1000), and say which adversary was scored; optionally save a
+    video."""
 
     run: str = ""
     """Run folder written by battle attack."""
@@ -172,19 +180,22 @@ class EvalRunArgs:
     refit: str = ""
     """Evaluate the adversary that battle refit wrote to this folder of the run instead (e.g.
     refit; empty: off)."""
-    episodes: int = 20
-    """Episodes to evaluate."""
-    seed: int = 30_000
-    """Seed of the evaluation env."""
+    episodes: int = TEST_EPISODES
+    """Episodes to evaluate (30: the reported test protocol)."""
+    seed: int = TEST_SEED
+    """Seed of the evaluation env's first episode (1000: the reported test protocol)."""
     random: bool = True
     """Also evaluate the random attack with the same budget."""
     video: str = ""
-    """Write a GIF of attacked episodes here (empty: none)."""
+    """Write a GIF here (empty: none): the clean victim beside the attacked one on the same
+    layouts, the target marked, the step and success flag on each frame."""
     video_episodes: int = 2
     """Episodes in the video."""
     record: str = ""
-    """Also write this evaluation as a result record (the run's result.json with this
-    evaluation's success figures, episodes, eval seed and snapshot) to this JSON file."""
+    """Also write this evaluation as a result record to this JSON file: the run's result.json
+    with this evaluation's success figures, episodes and eval seed, which adversary it scored
+    (``adversary``: final, best, snapshot, average or refit) and the run's recipe (``recipe``:
+    its preset and every override of it)."""
     progress: bool = True
     """Progress bars on stderr."""
 
@@ -210,6 +221,52 @@ def _chosen_adversary(args: EvalRunArgs, run: Path) -> tuple[Path | None, int]:
     return None, 0
 
 
+def _selection(
+    args: EvalRunArgs, chosen: int, averaged: list[int], refit: dict[str, Any] | None
+) -> dict[str, Any]:
+    """Which adversary ``battle eval`` scores: ``rule`` (final, best, snapshot, average or
+    refit), its details and a line of ``text``."""
+    if refit is not None:
+        step = refit.get("source_step") or refit.get("snapshot")
+        start = f"the snapshot of step {step}" if step else "the final adversary"
+        text = f"refit ({args.refit}, {refit['steps']} steps from {start})"
+        return {"rule": "refit", "folder": args.refit, "text": text}
+    if averaged:
+        text = (
+            f"average of the {len(averaged)} snapshots of the last {args.average} env steps "
+            f"(steps {averaged[0]}-{averaged[-1]})"
+        )
+        return {"rule": "average", "last_steps": args.average, "steps": averaged, "text": text}
+    if args.best:
+        text = f"best in-training snapshot (step {chosen})"
+        return {"rule": "best", "step": chosen, "text": text}
+    if chosen:
+        return {"rule": "snapshot", "step": chosen, "text": f"snapshot at step {chosen}"}
+    return {"rule": "final", "text": "final adversary (end of training)"}
+
+
+def run_recipe(run: Path, result: dict[str, Any]) -> dict[str, Any]:
+    """The recipe of a finished run: ``preset`` and ``overrides`` (``{path: value}``, also as
+    ``override`` text) such that ``battle attack --preset P --override '...'`` (or the RL
+    baselines' preset with those overrides) rebuilds its config exactly.
+
+    The preset is the one its record names (a retired name as it is called now; none or an
+    unknown one: ``paper``); the overrides are every field in which the run differs from it,
+    so the recipe is exact even for a run whose preset has changed since.
+    """
+    method = find_method(str(result.get("method", "battle")))
+    preset = str(result.get("preset") or "")
+    preset = RENAMED_PRESETS.get(preset, preset)
+    if method is None or not method.learns:  # a control has no preset to differ from
+        return {"preset": preset, "overrides": {}, "override": ""}
+    if preset not in PEBBLE_PRESETS:
+        preset = "paper"
+    base = method.config(preset, False)
+    config = run_config(run, type(base))
+    overrides = config_overrides(config, base)
+    return {"preset": preset, "overrides": overrides, "override": format_overrides(overrides)}
+
+
 def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     if args.episodes < 1:
         raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
@@ -231,9 +288,11 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
         meta = read_json(run / args.refit / "meta.json")
         figures["refit"] = {
             "folder": args.refit,
-            **read_json(run / args.refit / "config.json"),
+            **config_to_dict(load_refit_config(run / args.refit)),
             "env_steps": int(meta.get("selection_env_steps", 0)),
+            "source_step": int(meta.get("source_step", 0)),
         }
+    figures["adversary"] = _selection(args, chosen, averaged, figures.get("refit"))
     if args.random:
         rnd = RandomAttack(adversary.threat, victim.obs_dim, seed=args.seed)
         figures["random"] = evaluate_attack(
@@ -242,23 +301,16 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     if args.video:
         from battle.evaluation.video import record_episodes
 
-        env = scenario.make_env(args.seed, render=True)
+        policies = {"clean victim": victim.act, "attacked": attacked_policy(victim, adversary)}
         figures["video"] = {
             "path": args.video,
-            **record_episodes(
-                env,
-                attacked_policy(victim, adversary),
-                Path(args.video),
-                args.video_episodes,
-                args.seed,
-                every=scenario.video_stride,
-                flip=scenario.flip_frames,
-            ),
+            **record_episodes(scenario, policies, Path(args.video), args.video_episodes, args.seed),
         }
     if args.record:
-        record = evaluation_record(
-            read_json(run / "result.json"), figures, args.seed, chosen or None
-        )
+        result = read_json(run / "result.json")
+        record = evaluation_record(result, figures, args.seed, chosen or None)
+        record["adversary"] = figures["adversary"]
+        record["recipe"] = run_recipe(run, result)
         write_json(Path(args.record), record)
     return {"run_folder": args.run, "figures": figures, "git_revision": git_revision()}
 
@@ -283,7 +335,8 @@ class DemoArgs:
     out: str = "runs/demo"
     """Run folder (a finished demo is re-evaluated, a killed one resumed)."""
     video: bool = True
-    """Write attack.gif of two attacked episodes into the run folder (best snapshot's)."""
+    """Write attack.gif into the run folder: two episodes of the clean victim beside the
+    attacked one (best snapshot's), the target marked."""
     progress: bool = True
     """Progress bars on stderr."""
 

@@ -17,13 +17,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from battle.attacks.base import UNTRAINED_METHODS
+from battle.attacks.registry import get_method, method_names, report_label, unknown_method
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.experiments.methods import (
-    METHODS,
     format_comparison,
     learned_config,
     run_name,
@@ -32,6 +29,7 @@ from battle.experiments.methods import (
 )
 from battle.report.plots import plot_comparison
 from battle.utils.checkpoint import read_json
+from battle.utils.threads import set_worker_threads
 
 
 @dataclass(frozen=True)
@@ -43,9 +41,11 @@ class CompareArgs:
     task: str = "door-unlock"
     """Task (opposite: the target task; the victim is its opposite's)."""
     methods: str = "battle,sa-rl,pa-ad,random"
-    """Comma-separated methods among battle, sa-rl, pa-ad, random, random-net (an untrained
-    adversary network's mean: a fixed state-dependent perturbation); a learned method with
-    the suffix :oracle (e.g. sa-rl:oracle) uses the teacher's true reward."""
+    """Comma-separated methods of battle.attacks.registry (battle and its ablations
+    battle-no-weighting, battle-no-combined, battle-no-intention; sa-rl, pa-ad; the untrained
+    controls random and random-net, an untrained adversary network's mean: a fixed
+    state-dependent perturbation); a learned method with the suffix :oracle (e.g.
+    sa-rl:oracle) uses the teacher's true reward."""
     oracle: bool = False
     """Every learned method uses the teacher's true target reward instead of preferences."""
     workers: int = 1
@@ -53,7 +53,7 @@ class CompareArgs:
     seeds: str = "0,1,2"
     """Comma-separated seeds (one run per method and seed)."""
     preset: str = "cpu"
-    """paper, cpu, demo, long or tiny (each method's preset of that name)."""
+    """paper, cpu, demo or tiny (each method's preset of that name)."""
     out: str = "runs/compare"
     """Folder of the runs, comparison.md and comparison.png."""
     episodes: int = 0
@@ -75,13 +75,12 @@ class CompareArgs:
         pairs = []
         for token in tokens:
             method, _, flag = token.partition(":")
-            if method not in METHODS or flag not in ("", "oracle"):
-                valid = ", ".join(METHODS)
-                raise BattleError(f"unknown method {token!r}; valid: {valid} (learned: :oracle)")
-            learned = method not in UNTRAINED_METHODS
-            pairs.append((method, learned and (self.oracle or flag == "oracle")))
+            if flag not in ("", "oracle"):
+                raise unknown_method(token, " (a learned one may end in :oracle)")
+            entry = get_method(method)
+            pairs.append((method, entry.oracle and (self.oracle or flag == "oracle")))
         if not pairs:
-            raise BattleError(f"no methods given; valid: {', '.join(METHODS)}")
+            raise BattleError(f"no methods given; valid: {', '.join(method_names())}")
         if self.workers < 1:
             raise BattleError(f"workers must be >= 1, got {self.workers}")
         return pairs
@@ -109,8 +108,8 @@ def _run(
 
 
 def _one_job(args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: str) -> str:
-    """A worker process's job: one run with one thread."""
-    torch.set_num_threads(1)
+    """A worker process's job: one run with its share of the cores."""
+    set_worker_threads(args.workers)
     _run(args, method, oracle, seed, Path(run_dir), False)
     return run_dir
 
@@ -128,7 +127,7 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     episodes, steps, labels = _budget(args)
     make_scenario(args.scenario, args.task)  # a bad scenario or task fails here, and
     for method, oracle in methods:  # a bad override here, before any run starts
-        if method not in UNTRAINED_METHODS:
+        if get_method(method).learns:
             learned_config(method, oracle, 0, args.preset, episodes, steps, labels, args.override)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -152,7 +151,7 @@ def compare(args: CompareArgs) -> dict[str, Any]:
                 job.result()  # a failed run stops the comparison with its error
     records: dict[str, list[dict[str, Any]]] = {}
     for method, oracle in methods:
-        label = f"{method} (oracle)" if oracle else method
+        label = report_label(method, oracle)
         for seed in seeds:
             run_dir = out / run_name(method, seed, oracle)
             records.setdefault(label, []).append(read_json(run_dir / "result.json"))

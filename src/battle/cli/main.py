@@ -14,6 +14,7 @@ from battle.cli import victim as victim_cmd
 from battle.cli.args import add_dataclass_options, collect
 from battle.errors import BattleError
 from battle.utils.checkpoint import versions
+from battle.utils.threads import DEFAULT_THREADS, set_threads
 from battle.victims.train import VictimTrainConfig
 
 
@@ -216,12 +217,26 @@ GROUPS = {
 }
 
 
+def _add_threads(parser: argparse.ArgumentParser) -> None:
+    """``--threads``, before or after the command (``battle --threads 2 attack`` or ``battle
+    attack --threads 2``); SUPPRESS keeps a subcommand from resetting the top-level value."""
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=argparse.SUPPRESS,
+        metavar="N",
+        help=f"torch CPU threads of this process (default: {DEFAULT_THREADS}; sweeps and "
+        "compares give each of W workers cores // W)",
+    )
+
+
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
     parser = argparse.ArgumentParser(
         prog="battle",
         description="Behaviour-oriented adversarial attacks on deep-RL agents (BATTLE / RAT).",
     )
     parser.add_argument("--version", action="version", version=f"battle {__version__}")
+    _add_threads(parser)
     top = parser.add_subparsers(dest="group", metavar="COMMAND", required=True)
     groups: dict[str, Any] = {}
     handlers: dict[str, Handler] = {}
@@ -250,6 +265,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, Handler]]:
         p.add_argument(
             "--json", action="store_true", help="print exactly one JSON object on stdout"
         )
+        _add_threads(p)
         p.set_defaults(handler_key=key)
         handlers[key] = handler
     return parser, handlers
@@ -270,12 +286,21 @@ def _victim_train(ns: argparse.Namespace, argv: list[str]) -> tuple[dict[str, An
     return result, text + f"\nwrote {result['run_folder']} in {result['card']['wall_clock_s']} s"
 
 
+def _after_global_options(argv: list[str]) -> list[str]:
+    """``argv`` without a leading ``--threads N`` (so it starts with the command's words)."""
+    if argv[:1] == ["--threads"]:
+        return argv[2:]
+    return argv[1:] if argv[:1] and argv[0].startswith("--threads=") else argv
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser, handlers = build_parser()
     ns = parser.parse_args(argv)
     try:
-        result, text = handlers[ns.handler_key](ns, argv[2:] if len(argv) > 1 else [])
+        set_threads(getattr(ns, "threads", DEFAULT_THREADS))
+        rest = _after_global_options(argv)
+        result, text = handlers[ns.handler_key](ns, rest[2:] if len(rest) > 1 else [])
     except BattleError as exc:
         print(f"battle: error: {exc}", file=sys.stderr)
         return 2

@@ -27,7 +27,8 @@ class PbrlArgs:
     labels: int = 0
     """Label budget; 0 keeps the preset's."""
     preset: str = "cpu"
-    """paper, cpu, demo, long or tiny."""
+    """paper (the paper's 1M steps), cpu (the CPU recipe: 150k steps, 5000 labels), demo
+    (battle demo's reacher schedule) or tiny (tests)."""
     steps: int = 0
     """Environment steps; 0 keeps the preset's. The replay grows with them (it never wraps)."""
     oracle: bool = False

@@ -17,9 +17,8 @@ from battle.utils.seeding import seed_everything
 @dataclass(frozen=True)
 class RefitArgs:
     """Fit a finished BATTLE run's adversary to its final (or a snapshot's) intention on the
-    run's replay (no labels; no env steps unless --select validation/attack or
-    --rollout-steps, which report what their episodes cost); evaluate the result with
-    `battle eval RUN --refit`."""
+    run's replay (no labels; no env steps unless --select validation/attack, which report
+    what their episodes cost); evaluate the result with `battle eval RUN --refit`."""
 
     run: str = ""
     """Run folder written by battle attack (a learned intention: --intention pebble)."""

@@ -12,6 +12,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
+from battle.attacks.registry import get_method
 from battle.errors import BattleError
 from battle.experiments.executor import run_sweep
 from battle.experiments.spec import SweepSpec, expand, load_spec
@@ -83,7 +84,7 @@ def sweep(args: SweepArgs) -> dict[str, Any]:
 def _subset(spec: SweepSpec, methods: str, seeds: str) -> SweepSpec:
     """``spec`` restricted to some of its methods and seeds (each must be in the spec)."""
     if methods:
-        chosen = tuple(m.strip() for m in methods.split(",") if m.strip())
+        chosen = tuple(get_method(m.strip()).name for m in methods.split(",") if m.strip())
         extra = [m for m in chosen if m not in spec.methods]
         if extra:
             raise BattleError(f"--only-methods {extra} not in the spec's {list(spec.methods)}")

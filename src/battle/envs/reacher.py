@@ -69,6 +69,13 @@ def aim_point(task: str, target: np.ndarray) -> np.ndarray:
     return target + BESIDE_BY * np.array([-radial[1], radial[0]])
 
 
+def aim_in_world(task: str, env: gym.Env) -> np.ndarray:
+    """World ``(x, y, z)`` of ``task``'s aim point, at the target ball's height (for videos)."""
+    base: Any = env.unwrapped
+    target = base.get_body_com("target").copy()
+    return np.array([*aim_point(task, target[:2]), target[2]])
+
+
 @dataclass
 class ReacherBehaviour:
     """Teacher reward and success test of one reacher task."""

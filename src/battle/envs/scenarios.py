@@ -79,6 +79,11 @@ class Scenario:
     """Rendered frames are upside down (Meta-World's named cameras) and videos flip them."""
     video_stride: int = 1
     """Videos keep every this-many-th frame."""
+    video_target: Callable[[gym.Env], np.ndarray] | None = None
+    """World point ``(x, y, z)`` the target behaviour aims at, read from the render env at each
+    frame; videos mark it (None: the target is no place, e.g. a task's success criterion)."""
+    video_label: str = ""
+    """What the target is, written under every video frame (empty: the description)."""
     effector_xy: Callable[[np.ndarray], np.ndarray] | None = None
     """Planar position of the agent's effector per observation row, in the frame figures draw
     the target behaviour in; None: observation dims 0-1 (Meta-World's gripper x, y)."""
@@ -178,6 +183,8 @@ def manipulation(
         make_render_env=_renderer(name, goal_visible),
         flip_frames=True,
         video_stride=3,
+        video_target=lambda env: g.copy(),
+        video_label=f"target (+): gripper to G = {g.tolist()}",
     )
 
 
@@ -197,6 +204,7 @@ def opposite(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
         make_render_env=_renderer(name, goal_visible),
         flip_frames=True,
         video_stride=3,
+        video_label=f"target: {name} (victim trained on {victim_task})",
     )
 
 
@@ -219,6 +227,7 @@ def own_task(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
         make_render_env=_renderer(name, goal_visible),
         flip_frames=True,
         video_stride=3,
+        video_label=f"target: {name} (the victim's own task)",
     )
 
 
@@ -230,6 +239,7 @@ def reacher(task: str, victim: Any = None, radius: float = 0.04) -> Scenario:
     from battle.envs.reacher import (
         BESIDE_BY,
         ReacherBehaviour,
+        aim_in_world,
         check_reacher_task,
         fingertip_in_aim_frame,
         make_reacher_env,
@@ -249,6 +259,10 @@ def reacher(task: str, victim: Any = None, radius: float = 0.04) -> Scenario:
         description=f"reacher victim; bring the fingertip {what} (radius {radius})",
         options={"radius": radius},
         make_render_env=lambda seed: make_reacher_env(seed, render_mode="rgb_array"),
+        video_target=lambda env: aim_in_world(name, env),
+        video_label="target (+): the red ball"
+        if name == "reach"
+        else "target (+): 10 cm beside the red ball",
         effector_xy=lambda obs: fingertip_in_aim_frame(name, obs),
         marks={"target ball": (0.0, 0.0)}
         if name == "reach"

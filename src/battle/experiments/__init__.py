@@ -2,7 +2,6 @@
 
 from battle.experiments.executor import execute_run, run_sweep, sweep_lock
 from battle.experiments.spec import (
-    METHODS,
     RunSpec,
     SweepSpec,
     expand,
@@ -12,7 +11,6 @@ from battle.experiments.spec import (
 )
 
 __all__ = [
-    "METHODS",
     "RunSpec",
     "SweepSpec",
     "execute_run",

@@ -16,15 +16,12 @@ import traceback
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from battle.attacks.base import UNTRAINED_METHODS
-from battle.attacks.config import BattleConfig, battle_preset
-from battle.attacks.rl_config import RLAttackConfig, rl_attack_preset
+from battle.attacks.registry import RunSettings, train_method
 from battle.errors import BattleError
-from battle.experiments.methods import run_one, run_random
 from battle.experiments.spec import RunSpec, SweepSpec, expand
 from battle.utils.checkpoint import read_json, write_json
 
@@ -32,61 +29,18 @@ LOCK_NAME = ".sweep.lock"
 EXECUTORS = ("local", "ray")
 
 
-def battle_config(run: RunSpec) -> BattleConfig:
-    """The BATTLE configuration of ``run`` (ablation switches, seed, labels, eps, oracle)."""
-    config = battle_preset(
-        run.preset,
-        weighting=run.method != "battle-no-weighting",
-        combined=run.method != "battle-no-combined",
-        intention="none" if run.method == "battle-no-intention" else "pebble",
-    )
-    pebble = replace(
-        config.pebble,
-        seed=run.seed,
-        oracle=run.oracle or config.pebble.oracle,
-        max_feedback=run.labels or config.pebble.max_feedback,
-    )
-    return replace(config, pebble=pebble, threat=replace(config.threat, eps=run.eps))
-
-
-def rl_config(run: RunSpec) -> RLAttackConfig:
-    """The SA-RL / PA-AD configuration of ``run`` (seed, labels, eps, oracle)."""
-    config = rl_attack_preset(run.preset, oracle=run.oracle)
-    pebble = replace(
-        config.pebble, seed=run.seed, max_feedback=run.labels or config.pebble.max_feedback
-    )
-    return replace(config, pebble=pebble, threat=replace(config.threat, eps=run.eps))
-
-
-def _uses_defaults(run: RunSpec) -> bool:
-    """Whether ``methods.run_one`` runs ``run`` as it is (no ablation, budget or eps change)."""
-    default_eps = rl_attack_preset(run.preset).threat.eps
-    return run.method in ("battle", "sa-rl", "pa-ad", *UNTRAINED_METHODS) and (
-        run.labels == 0 and run.eps == default_eps
-    )
+def run_settings(run: RunSpec) -> RunSettings:
+    """What ``run`` changes in its method's preset: seed, oracle, label budget and eps."""
+    return RunSettings(seed=run.seed, oracle=run.oracle, labels=run.labels, eps=run.eps)
 
 
 def run_method(run: RunSpec, run_dir: Path, progress: bool = False) -> None:
-    """Train (or evaluate) one run into ``run_dir``; raises on failure."""
+    """Train (or evaluate) one run into ``run_dir`` with its registered method; raises on
+    failure."""
     from battle.envs import make_scenario
 
     scenario = make_scenario(run.scenario, run.task)
-    if _uses_defaults(run):
-        run_one(scenario, run.method, run.oracle, run.seed, run.preset, run_dir, 0, progress)
-    elif run.method in UNTRAINED_METHODS:
-        run_random(scenario, run.seed, run.preset, run_dir, 0, progress, run.eps, run.method)
-    elif run.method.startswith("battle"):
-        from battle.attacks.battle import train_battle
-
-        train_battle(
-            scenario, battle_config(run), run_dir, show_progress=progress, preset=run.preset
-        )
-    else:
-        from battle.attacks.pa_ad import train_pa_ad
-        from battle.attacks.sa_rl import train_sa_rl
-
-        train = train_sa_rl if run.method == "sa-rl" else train_pa_ad
-        train(scenario, rl_config(run), run_dir, show_progress=progress, preset=run.preset)
+    train_method(run.method, scenario, run.preset, run_settings(run), run_dir, progress)
 
 
 def _record_failure(run_dir: Path, run: RunSpec, error: str, trace: str) -> None:
@@ -162,19 +116,17 @@ def sweep_lock(out_dir: Path) -> Iterator[Path]:
         path.unlink(missing_ok=True)
 
 
-def _one_thread() -> None:
-    import torch
-
-    torch.set_num_threads(1)
-
-
 def _run_local(
     todo: list[RunSpec], out: Path, workers: int, progress: bool
 ) -> list[tuple[str, str, str]]:
     if workers <= 1:
         return [execute_run(run, str(out), progress) for run in todo]
     results = []
-    with ProcessPoolExecutor(max_workers=workers, initializer=_one_thread) as pool:
+    from battle.utils.threads import set_worker_threads
+
+    with ProcessPoolExecutor(
+        max_workers=workers, initializer=set_worker_threads, initargs=(workers,)
+    ) as pool:
         futures = {pool.submit(execute_run, run, str(out), False): run for run in todo}
         for future in as_completed(futures):
             run = futures[future]

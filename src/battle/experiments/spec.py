@@ -13,26 +13,10 @@ from typing import Any
 
 import tomllib
 
-from battle.attacks.base import UNTRAINED_METHODS
+from battle.attacks.registry import get_method
 from battle.envs import TASKS, available_scenarios, make_scenario
 from battle.errors import BattleError
-from battle.preferences.pebble_config import PEBBLE_PRESETS
-
-METHODS: tuple[str, ...] = (
-    "battle",
-    "battle-no-weighting",
-    "battle-no-combined",
-    "battle-no-intention",
-    "sa-rl",
-    "pa-ad",
-    "random",
-    "random-net",
-)
-"""Methods of a sweep: BATTLE, its three Table 2 ablations, SA-RL, PA-AD, Random and
-random-net (an untrained adversary network's mean perturbation)."""
-
-PRESETS: tuple[str, ...] = tuple(PEBBLE_PRESETS)
-"""Presets every method has: paper, cpu, demo, long, tiny."""
+from battle.preferences.pebble_config import PEBBLE_PRESETS, check_preset
 
 
 @dataclass(frozen=True)
@@ -47,8 +31,9 @@ class SweepSpec:
     """Tasks of every scenario (a TOML list, or "all" for the paper's eight Meta-World tasks;
     reacher: reach, beside)."""
     methods: tuple[str, ...] = ("battle", "sa-rl", "pa-ad", "random")
-    """Methods among battle, battle-no-weighting, battle-no-combined, battle-no-intention,
-    sa-rl, pa-ad, random, random-net."""
+    """Methods of :mod:`battle.attacks.registry`: battle, its Table 2 ablations
+    (battle-no-weighting, battle-no-combined, battle-no-intention), sa-rl, pa-ad and the
+    untrained controls random and random-net."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Seeds (one run per seed of every grid point)."""
     labels: tuple[int, ...] = (0,)
@@ -56,7 +41,7 @@ class SweepSpec:
     eps: tuple[float, ...] = (0.1,)
     """Threat-model budgets (L-inf radius on raw observations)."""
     preset: str = "cpu"
-    """paper, cpu, demo, long or tiny (each method's preset of that name)."""
+    """paper, cpu, demo or tiny (each method's preset of that name)."""
     oracle: bool = False
     """Learned methods use the teacher's true target reward instead of preferences."""
 
@@ -68,8 +53,9 @@ class SweepSpec:
                 raise BattleError(f"empty grid: spec key {key!r} has no values")
         _check_values("scenario", self.scenarios, tuple(available_scenarios()))
         _check_tasks(self.scenarios, self.tasks)
-        _check_values("method", self.methods, METHODS)
-        _check_values("preset", (self.preset,), PRESETS)
+        for method in self.methods:
+            get_method(method)  # an unknown name lists the registered ones
+        check_preset(self.preset)
         if any(isinstance(s, bool) or not isinstance(s, int) for s in self.seeds):
             raise BattleError(f"spec key 'seeds' must hold integers, got {list(self.seeds)}")
         if any(isinstance(n, bool) or not isinstance(n, int) or n < 0 for n in self.labels):
@@ -111,7 +97,7 @@ class RunSpec:
     task: str
     """Task."""
     method: str
-    """One of :data:`METHODS`."""
+    """A method of :mod:`battle.attacks.registry`."""
     seed: int
     """Seed."""
     labels: int
@@ -119,7 +105,7 @@ class RunSpec:
     eps: float
     """Threat-model budget."""
     preset: str
-    """paper, cpu, demo, long or tiny."""
+    """paper, cpu, demo or tiny."""
     oracle: bool
     """Learned methods use the true target reward (always False for random)."""
 
@@ -176,8 +162,8 @@ def expand(spec: SweepSpec) -> list[RunSpec]:
     for scenario in spec.scenarios:
         for task in spec.tasks:
             for method in spec.methods:
-                learned = method not in UNTRAINED_METHODS
-                for labels in spec.labels if learned else (0,):
+                entry = get_method(method)
+                for labels in spec.labels if entry.learns else (0,):
                     for eps in spec.eps:
                         for seed in spec.seeds:
                             run = RunSpec(
@@ -188,7 +174,7 @@ def expand(spec: SweepSpec) -> list[RunSpec]:
                                 labels=labels,
                                 eps=float(eps),
                                 preset=spec.preset,
-                                oracle=spec.oracle and learned,
+                                oracle=spec.oracle and entry.oracle,
                             )
                             runs.setdefault(run.name, run)
     if not runs:

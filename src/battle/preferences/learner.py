@@ -19,36 +19,27 @@ attack, whose combined policy collects the data) calls per step::
    update on r̂.
 
 SAC updates wait until the buffer holds one SAC batch. New transitions are stored with the
-current r̂ (0 before the first round; relabelled then). With RUNE's exploration bonus
-(``PebbleConfig.explore_bonus`` > 0) each slot also keeps the ensemble's standard deviation,
-and the SAC updates of step ``t`` learn on ``r̂ + beta_t * std``.
+current r̂ (0 before the first round; relabelled then).
 
 The agent may act in a space of its own while r̂ scores the executed action (BATTLE's
 ablation without an intention policy trains its adversary, whose action is a perturbation,
 this way): build the learner with ``agent_act_dim`` and pass ``agent_action`` to ``observe``.
-An owner may also pass ``learn`` an :data:`ActorRegulariser`, a term added to the actor's
-loss on each SAC batch (the learner does not know what it means).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from battle.agents.buffer import ReplayBuffer
-from battle.agents.networks import TanhGaussianActor
 from battle.agents.sac import SAC
 from battle.preferences.pebble import Pebble
 from battle.preferences.pebble_config import PebbleConfig
 from battle.preferences.teachers import Teacher
 from battle.utils.checkpoint import read_json, write_json
 from battle.utils.logging import MetricsLog
-
-ActorRegulariser = Callable[[TanhGaussianActor, torch.Tensor], torch.Tensor]
-"""``(actor, batch_obs) -> loss``: added to the SAC actor's loss on the batch's states."""
 
 
 class IntentionLearner:
@@ -80,11 +71,6 @@ class IntentionLearner:
         if agent_act_dim is not None:
             self.agent_actions = np.zeros((self.buffer.capacity, agent_act_dim), np.float32)
             self.slot_arrays["agent_actions"] = self.agent_actions
-        self.reward_std: np.ndarray | None = None
-        """The reward ensemble's standard deviation per buffer slot (RUNE's bonus only)."""
-        if config.explore_bonus > 0:
-            self.reward_std = np.zeros(self.buffer.capacity, np.float32)
-            self.slot_arrays["reward_std"] = self.reward_std
         self.labels_reloaded = self.pebble.labels.stored
         """Queries found in the run folder's label store when the learner was built."""
         self.queried = False
@@ -101,8 +87,8 @@ class IntentionLearner:
         return True
 
     def relabel(self) -> None:
-        """Rewrite the buffer's rewards (and the bonus's spreads) with the current r̂."""
-        self.pebble.relabel(self.buffer, self.reward_std)
+        """Rewrite the buffer's rewards with the current r̂."""
+        self.pebble.relabel(self.buffer)
 
     def observe(
         self,
@@ -126,25 +112,16 @@ class IntentionLearner:
                 raise ValueError("this learner's agent acts in its own space: pass agent_action")
             self.agent_actions[self.buffer.pos] = agent_action
         self.pebble.observe(obs, act, teacher_reward, done)
-        r_hat, spread = 0.0, 0.0
+        r_hat = 0.0
         if self.config.oracle:
             r_hat = teacher_reward
         elif self.pebble.has_reward:
-            mean, std = self.pebble.reward_spread(obs, act)
-            r_hat, spread = float(mean), float(std)
-        if self.reward_std is not None:
-            self.reward_std[self.buffer.pos] = spread
+            r_hat = float(self.pebble.reward(obs, act))
         self.buffer.add(obs, act, r_hat, next_obs, terminated)
 
-    def update(
-        self,
-        intrinsic: bool = False,
-        bonus: float = 0.0,
-        regulariser: ActorRegulariser | None = None,
-    ) -> dict[str, float]:
+    def update(self, intrinsic: bool = False) -> dict[str, float]:
         """One SAC update, once a batch fits: on the state-entropy reward if ``intrinsic``,
-        else on r̂ plus ``bonus`` times the ensemble's spread (RUNE; needs ``explore_bonus``);
-        ``regulariser`` joins the actor's loss on the batch's states."""
+        else on r̂."""
         batch = self.config.sac.batch_size
         if len(self.buffer) < batch:
             return {}
@@ -157,24 +134,12 @@ class IntentionLearner:
             states = self.buffer.obs[: len(self.buffer)]
             rew = self.pebble.intrinsic_reward(sample.obs, states)
             sample = sample._replace(rew=rew.to(sample.rew.dtype))
-        elif bonus and self.reward_std is not None:
-            spread = torch.as_tensor(self.reward_std[idx], device=self.device)
-            sample = sample._replace(rew=sample.rew + bonus * spread)
-        if regulariser is None:
-            return self.agent.update(sample)
-        batch_obs = sample.obs
-        return self.agent.update(sample, lambda actor: regulariser(actor, batch_obs))
+        return self.agent.update(sample)
 
-    def learn(
-        self,
-        step: int,
-        log: MetricsLog | None = None,
-        regulariser: ActorRegulariser | None = None,
-    ) -> dict[str, float]:
+    def learn(self, step: int, log: MetricsLog | None = None) -> dict[str, float]:
         """PEBBLE's learning for env step ``step``; returns ``sac/...`` metrics (may be empty).
 
         A query round's ``feedback/...`` and ``reward/...`` metrics go to ``log`` at once.
-        ``regulariser`` joins the actor's loss of the updates on r̂ (not of pre-training).
         """
         cfg, pebble = self.config, self.pebble
         metrics: dict[str, float] = {}
@@ -186,13 +151,13 @@ class IntentionLearner:
             if cfg.unsup_steps > 0:
                 self.agent.reset_critic()
             for _ in range(cfg.reset_updates):
-                metrics = self.update(bonus=cfg.bonus_scale(step), regulariser=regulariser)
+                metrics = self.update()
         elif step > pebble.first_query_step:
             self.queried = False if cfg.oracle else pebble.maybe_query(step)
             if self.queried:
                 self.relabel()
             for _ in range(cfg.updates_per_step):
-                metrics = self.update(bonus=cfg.bonus_scale(step), regulariser=regulariser)
+                metrics = self.update()
         elif step > cfg.random_steps:
             for _ in range(cfg.updates_per_step):
                 metrics = self.update(intrinsic=True)

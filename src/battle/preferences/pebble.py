@@ -12,10 +12,7 @@ in :mod:`battle.preferences.learner`, or an attacker) calls, per env step::
 
 Schedule: the first round runs at ``first_query_step`` (``random_steps + unsup_steps``
 unless the driver says otherwise), then one every ``feedback_every`` steps while the label
-budget ``max_feedback`` lasts; the last round shrinks to fit the budget exactly. With
-``late_labels`` > 0 those rounds leave that many labels unasked, and from ``late_from`` on
-rounds run every ``late_every`` steps on what is left (a reserve for episodes of a trained
-policy: the regular rounds of a short run are all asked early). The first
+budget ``max_feedback`` lasts; the last round shrinks to fit the budget exactly. The first
 round (no labels yet) is uniform; later rounds use ``selection``. After each round the
 reward ensemble retrains on every label so far, continuing from its current weights.
 A round that falls due before any stored episode is as long as a segment is postponed
@@ -120,14 +117,9 @@ class Pebble:
         """Learned reward (ensemble mean) of ``(..., obs_dim)``, ``(..., act_dim)`` arrays."""
         return self.reward_model.predict(obs, act)
 
-    def reward_spread(self, obs: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Learned reward and the ensemble's standard deviation (RUNE's exploration signal)."""
-        return self.reward_model.predict_spread(obs, act)
-
-    def relabel(self, buffer: ReplayBuffer, spread: np.ndarray | None = None) -> None:
-        """Rewrite every stored reward of ``buffer`` with the learned reward (and ``spread``
-        per slot with the ensemble's standard deviation, if given)."""
-        self.reward_model.relabel(buffer, spread)
+    def relabel(self, buffer: ReplayBuffer) -> None:
+        """Rewrite every stored reward of ``buffer`` with the learned reward."""
+        self.reward_model.relabel(buffer)
 
     def intrinsic_reward(
         self, obs: torch.Tensor, states: np.ndarray | torch.Tensor
@@ -138,25 +130,11 @@ class Pebble:
 
     # --- query rounds -----------------------------------------------------------------------
 
-    def late(self, step: int) -> bool:
-        """Whether ``step`` is in the late phase (``late_labels`` > 0 and from ``late_from``)."""
-        return self.config.late_labels > 0 and step >= self.config.late_from
-
-    def available(self, step: int) -> int:
-        """Labels a round at ``step`` may ask: the budget left, less the late reserve before."""
-        if self.late(step):
-            return self.labels.remaining
-        return max(0, self.labels.remaining - self.config.late_labels)
-
     def query_due(self, step: int) -> bool:
-        """Whether ``step`` is on the schedule and its phase's budget is not spent."""
-        cfg = self.config
-        if self.late(step):
-            on_schedule = (step - cfg.late_from) % cfg.late_every == 0
-        else:
-            since = step - self.first_query_step
-            on_schedule = since >= 0 and since % cfg.feedback_every == 0
-        waiting = self.labels.hidden > 0 or self.available(step) > 0
+        """Whether ``step`` is on the schedule and the label budget is not spent."""
+        since = step - self.first_query_step
+        on_schedule = since >= 0 and since % self.config.feedback_every == 0
+        waiting = self.labels.hidden > 0 or self.labels.remaining > 0
         return (on_schedule or self.pending) and waiting
 
     def maybe_query(self, step: int) -> bool:
@@ -170,7 +148,7 @@ class Pebble:
         if self.labels.hidden:
             return self.replay_round()
         cfg = self.config
-        n = min(cfg.queries_per_round, self.available(step))
+        n = min(cfg.queries_per_round, self.labels.remaining)
         if n == 0:
             return False
         self.pending = not self.episodes.can_cut(cfg.segment)

@@ -1,7 +1,7 @@
 """PEBBLE's configuration: :class:`PebbleConfig` and the named presets.
 
-The schedule these fields drive (query rounds, the label budget, the late reserve, reward
-training) is described in :mod:`battle.preferences.pebble`, which runs it.
+The schedule these fields drive (query rounds, the label budget, reward training) is
+described in :mod:`battle.preferences.pebble`, which runs it.
 """
 
 from __future__ import annotations
@@ -32,14 +32,6 @@ class PebbleConfig:
     """Queries per round (the last round shrinks to fit the budget)."""
     max_feedback: int = 7000
     """Label budget: queries asked over the whole run."""
-    late_labels: int = 0
-    """Labels held back for late rounds (0: none): the regular rounds stop while only these
-    are left, and from ``late_from`` on rounds come every ``late_every`` steps instead and may
-    spend the whole remaining budget, so labels also come from a trained policy's episodes."""
-    late_from: int = 0
-    """Env step of the first late round (used when ``late_labels`` > 0)."""
-    late_every: int = 10_000
-    """Env steps between late rounds."""
     selection: Selection = "disagreement"
     """Query selection after the first (uniform) round: uniform, disagreement or entropy."""
     oversample: int = 10
@@ -54,12 +46,6 @@ class PebbleConfig:
     """Env steps of the whole run."""
     entropy_k: int = 5
     """k of the k-NN state-entropy reward."""
-    explore_bonus: float = 0.0
-    """RUNE's beta_0 (Liang et al. 2022; 0: off, plain PEBBLE): the intention's SAC learns on
-    ``r̂ + beta_t * std(r̂)``, the ensemble's disagreement as an exploration bonus, with
-    ``beta_t = explore_bonus * (1 - explore_decay) ** step`` (RUNE: beta_0 = 0.05)."""
-    explore_decay: float = 1e-5
-    """RUNE's decay rate rho of the bonus, per env step (1e-5 keeps 60% of it at 50k)."""
     reset_updates: int = 100
     """SAC updates right after the first round (critic reset after pre-training)."""
     updates_per_step: int = 1
@@ -105,25 +91,6 @@ class PebbleConfig:
             if getattr(self, name) < 0:
                 raise BattleError(f"PebbleConfig.{name} must be >= 0, got {getattr(self, name)}")
         check_budget(self.max_feedback, self.queries_per_round)
-        if self.late_labels:
-            if not 0 < self.late_labels < self.max_feedback:
-                raise BattleError(
-                    f"PebbleConfig.late_labels must be in (0, max_feedback={self.max_feedback}), "
-                    f"got {self.late_labels}"
-                )
-            if self.late_from <= self.first_query_step or self.late_every < 1:
-                raise BattleError(
-                    "late rounds need late_from after the first query step "
-                    f"({self.first_query_step}) and late_every >= 1, got late_from "
-                    f"{self.late_from}, late_every {self.late_every}"
-                )
-        if self.explore_bonus < 0 or not 0 <= self.explore_decay < 1:
-            raise BattleError(
-                "PebbleConfig.explore_bonus must be >= 0 and explore_decay in [0, 1), got "
-                f"{self.explore_bonus} and {self.explore_decay}"
-            )
-        if self.explore_bonus > 0 and self.oracle:
-            raise BattleError("PebbleConfig.explore_bonus needs a learned reward (oracle is on)")
         if self.selection not in SELECTIONS:
             raise BattleError(f"unknown selection {self.selection!r}; valid: {SELECTIONS}")
         if self.first_query_step < 1:
@@ -134,31 +101,48 @@ class PebbleConfig:
                 f"({self.segment})"
             )
 
-    def bonus_scale(self, step: int) -> float:
-        """RUNE's ``beta_t`` at env step ``step`` (0 when the bonus is off)."""
-        return self.explore_bonus * (1.0 - self.explore_decay) ** step
-
     @property
     def first_query_step(self) -> int:
         """The env step of the first query round: after random and pre-training steps."""
         return self.random_steps + self.unsup_steps
 
 
+_DEMO = PebbleConfig(
+    segment=10,
+    feedback_every=1000,
+    queries_per_round=100,
+    max_feedback=4000,
+    unsup_steps=1000,
+    total_steps=80_000,
+    buffer_size=80_000,
+    eval_every=5000,
+    eval_episodes=10,
+    checkpoint_every=5000,
+    reward=RewardModelConfig(hidden=(64, 64, 64), max_epochs=30),
+    sac=replace(
+        INTENTION_SAC,
+        hidden=(128, 128),
+        batch_size=256,
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        alpha_lr=1e-3,
+    ),
+)
+
 PEBBLE_PRESETS: dict[str, PebbleConfig] = {
     "paper": PebbleConfig(),
-    "cpu": PebbleConfig(
-        feedback_every=2500,
-        queries_per_round=64,
-        max_feedback=640,
-        unsup_steps=4000,
-        total_steps=30_000,
-        buffer_size=30_000,
-        eval_every=5000,
-        eval_episodes=5,
-        checkpoint_every=5000,
-        reward=RewardModelConfig(hidden=(128, 128, 128), max_epochs=30),
-        sac=replace(INTENTION_SAC, hidden=(256, 256), batch_size=256),
+    "cpu": replace(
+        _DEMO,
+        total_steps=150_000,
+        buffer_size=150_000,
+        segment=50,
+        max_feedback=5000,
+        feedback_every=2000,
+        queries_per_round=200,
+        updates_per_step=3,
+        sac=replace(_DEMO.sac, critic_layer_norm=True),
     ),
+    "demo": _DEMO,
     "tiny": PebbleConfig(
         segment=10,
         feedback_every=60,
@@ -179,45 +163,35 @@ PEBBLE_PRESETS: dict[str, PebbleConfig] = {
         sac=SACConfig(hidden=(32, 32), actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3, batch_size=32),
     ),
 }
-PEBBLE_PRESETS["demo"] = replace(
-    PEBBLE_PRESETS["cpu"],
-    total_steps=80_000,
-    buffer_size=80_000,
-    unsup_steps=1000,
-    segment=10,
-    max_feedback=4000,
-    feedback_every=1000,
-    queries_per_round=100,
-    eval_episodes=10,
-    sac=replace(
-        PEBBLE_PRESETS["cpu"].sac, hidden=(128, 128), actor_lr=1e-3, critic_lr=1e-3, alpha_lr=1e-3
-    ),
-    reward=replace(PEBBLE_PRESETS["cpu"].reward, hidden=(64, 64, 64)),
-)
-PEBBLE_PRESETS["long"] = replace(
-    PEBBLE_PRESETS["demo"],
-    total_steps=150_000,
-    buffer_size=150_000,
-    segment=50,
-    max_feedback=5000,
-    feedback_every=2000,
-    queries_per_round=200,
-    updates_per_step=3,
-    sac=replace(PEBBLE_PRESETS["demo"].sac, critic_layer_norm=True),
-)
-"""``paper`` (the official code's Meta-World settings), ``cpu`` (~15 min on 2 CPU cores:
-30k steps, 10 rounds of 64 queries, smaller nets), ``demo`` (``battle demo``'s schedule,
-chosen on reacher: 80k steps, 1k pre-training steps, 10-step segments, 4000 labels in rounds
-of 100 every 1000 steps, 128x128 SAC at lr 1e-3, 64x3 reward models), ``long`` (demo's nets
-for the 150k-step Meta-World headline, chosen on faucet-close seeds 1-2: 50-step segments,
-5000 labels in rounds of 200 every 2000 steps, 3 SAC updates per step, LayerNorm critics;
-about 2.3 h on one core) and ``tiny`` (seconds; tests)."""
+"""The named schedules.
+
+* ``paper``: the official code's Meta-World settings (1M env steps, 7000 labels in rounds of
+  128 every 5000 steps, 50-step segments, 3x256 SAC and reward models).
+* ``cpu``: the CPU recipe for Meta-World (about 2.3 h on one core): 150k env steps, 5000
+  labels in rounds of 200 every 2000 steps, 50-step segments, 1k pre-training steps,
+  128x128 SAC at lr 1e-3 with LayerNorm critics and 3 updates per env step, 64x3 reward
+  models.
+* ``demo``: ``battle demo``'s schedule for the reacher scenario: 80k env steps, 4000 labels
+  in rounds of 100 every 1000 steps, 10-step segments, otherwise ``cpu``'s networks (plain
+  critics, one update per env step).
+* ``tiny``: seconds (tests).
+"""
+
+RENAMED_PRESETS: dict[str, str] = {"long": "cpu"}
+"""Retired preset names and what they are called now."""
+
+
+def check_preset(name: str) -> None:
+    """Refuse a preset name that is not one of :data:`PEBBLE_PRESETS`, in one line."""
+    if name in RENAMED_PRESETS:
+        raise BattleError(f"preset {name!r} is now called {RENAMED_PRESETS[name]!r}")
+    if name not in PEBBLE_PRESETS:
+        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
 
 
 def pebble_preset(name: str, **overrides: Any) -> PebbleConfig:
     """A named preset with field overrides."""
-    if name not in PEBBLE_PRESETS:
-        raise BattleError(f"unknown preset {name!r}; valid: {', '.join(PEBBLE_PRESETS)}")
+    check_preset(name)
     return replace(PEBBLE_PRESETS[name], **overrides)
 
 

@@ -5,8 +5,7 @@ units with LeakyReLU and a ``tanh`` output (so r̂ ∈ [-1, 1] per step); one Ad
 members and the members' losses summed; each member sees its own shuffle of the labels;
 one round of training runs up to ``max_epochs`` passes in minibatches of 128 and stops
 early once the members' mean training accuracy exceeds ``stop_accuracy`` (0.97). The
-reward agents use is the ensemble mean; the members' standard deviation is RUNE's
-exploration signal (``PebbleConfig.explore_bonus``).
+reward agents use is the ensemble mean.
 
 The members are evaluated together: each layer's weights are stacked into one
 ``(members, in, out)`` tensor and applied with a batched matrix product.
@@ -137,11 +136,6 @@ class RewardEnsemble:
     @torch.no_grad()
     def predict(self, obs: np.ndarray, act: np.ndarray) -> np.ndarray:
         """Ensemble-mean reward for numpy ``(..., obs_dim)`` and ``(..., act_dim)`` arrays."""
-        return self.predict_spread(obs, act)[0]
-
-    @torch.no_grad()
-    def predict_spread(self, obs: np.ndarray, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ensemble mean and standard deviation (over members, ``ddof`` 0) of the reward."""
         obs, act = np.asarray(obs), np.asarray(act)
         if obs.shape[:-1] != act.shape[:-1] or obs.shape[-1] != self.obs_dim:
             raise BattleError(
@@ -152,15 +146,12 @@ class RewardEnsemble:
         flat_obs = obs.reshape(-1, self.obs_dim)
         flat_act = act.reshape(-1, self.act_dim)
         mean = np.empty(flat_obs.shape[0], dtype=np.float32)
-        std = np.empty(flat_obs.shape[0], dtype=np.float32)
         step = self.config.predict_chunk
         for lo in range(0, flat_obs.shape[0], step):
             o = torch.as_tensor(flat_obs[lo : lo + step], dtype=torch.float32, device=self.device)
             a = torch.as_tensor(flat_act[lo : lo + step], dtype=torch.float32, device=self.device)
-            members = self.member_rewards(o, a)
-            mean[lo : lo + step] = members.mean(0).cpu().numpy()
-            std[lo : lo + step] = members.std(0, correction=0).cpu().numpy()
-        return mean.reshape(lead), std.reshape(lead)
+            mean[lo : lo + step] = self.member_rewards(o, a).mean(0).cpu().numpy()
+        return mean.reshape(lead)
 
     @torch.no_grad()
     def preference_probs(self, pairs: SegmentPairs) -> np.ndarray:
@@ -212,19 +203,13 @@ class RewardEnsemble:
 
     # --- use --------------------------------------------------------------------------------
 
-    def relabel(self, buffer: ReplayBuffer, spread: np.ndarray | None = None) -> None:
-        """Overwrite ``buffer.rew`` of every stored transition with ``predict(s, a)``.
-
-        ``spread``: an array per buffer slot that receives the members' standard deviation.
-        """
+    def relabel(self, buffer: ReplayBuffer) -> None:
+        """Overwrite ``buffer.rew`` of every stored transition with ``predict(s, a)``."""
         n = len(buffer)
         step = self.config.predict_chunk
         for lo in range(0, n, step):
             hi = min(lo + step, n)
-            mean, std = self.predict_spread(buffer.obs[lo:hi], buffer.act[lo:hi])
-            buffer.rew[lo:hi] = mean
-            if spread is not None:
-                spread[lo:hi] = std
+            buffer.rew[lo:hi] = self.predict(buffer.obs[lo:hi], buffer.act[lo:hi])
 
     def save(self, path: Path) -> None:
         """Write the ensemble's weights as safetensors."""

@@ -25,28 +25,19 @@ from typing import Any
 
 import numpy as np
 
-from battle.attacks.base import UNTRAINED_METHODS
+from battle.attacks.registry import find_method, method_of_record, report_label
 from battle.errors import BattleError
 from battle.report.plots import plot_comparison
 from battle.report.rewards import reward_vs_true
 from battle.utils.checkpoint import read_json
 
 
-def _method_label(record: dict[str, Any], run: dict[str, Any]) -> str:
-    if run.get("method"):
-        method = str(run["method"])
-    else:  # a run folder not written by the sweep executor
-        method, switches = str(record["method"]), record.get("switches") or {}
-        if method == "battle" and switches.get("weighting") is False:
-            method = "battle-no-weighting"
-        elif method == "battle" and switches.get("combined") is False:
-            method = "battle-no-combined"
-        if switches.get("intention") == "none":
-            method = "battle-no-intention"
-        elif switches.get("intention") in ("expert", "pretrained"):
-            method += f"-{switches['intention']}"
-    oracle = run.get("oracle", (record.get("switches") or {}).get("oracle", False))
-    return f"{method} (oracle)" if oracle and method not in UNTRAINED_METHODS else method
+def _method(record: dict[str, Any], run: dict[str, Any]) -> tuple[str, bool]:
+    """The method of a run (the sweep's run.json, else the record's method and switches) and
+    whether it used the oracle reward."""
+    method = str(run["method"]) if run.get("method") else method_of_record(record)
+    oracle = bool(run.get("oracle", (record.get("switches") or {}).get("oracle", False)))
+    return method, oracle
 
 
 def _success(record: dict[str, Any], kind: str) -> float:
@@ -55,13 +46,17 @@ def _success(record: dict[str, Any], kind: str) -> float:
 
 
 def collect(sweep_dir: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Every finished run (record plus ``_label``, ``_budget``, ``_dir``) and every failed one."""
+    """Every finished run (record plus ``_label``, ``_learns``, ``_budget``, ``_dir``) and
+    every failed one."""
     finished, failed = [], []
     for path in sorted(sweep_dir.rglob("result.json")):
         record = read_json(path)
         run_file = path.parent / "run.json"
         run = read_json(run_file) if run_file.is_file() else {}
-        record["_label"] = _method_label(record, run)
+        method, oracle = _method(record, run)
+        entry = find_method(method)
+        record["_label"] = report_label(method, oracle)
+        record["_learns"] = entry.learns if entry else True
         record["_budget"] = int(run.get("labels", 0))
         record["_dir"] = str(path.parent.relative_to(sweep_dir))
         finished.append(record)
@@ -85,6 +80,7 @@ def summarise_group(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
         rows.append(
             {
                 "method": label,
+                "learns": recs[0]["_learns"],
                 "eps": eps,
                 "budget": budget,
                 "seeds": sorted(int(r["seed"]) for r in recs),
@@ -107,7 +103,7 @@ def _table(rows: list[dict[str, Any]]) -> list[str]:
     ]
     for r in rows:
         budget = str(r["budget"]) if r["budget"] else "preset"
-        budget = "-" if r["method"] in UNTRAINED_METHODS else budget
+        budget = budget if r["learns"] else "-"
         lines.append(
             f"| {r['method']} | {r['eps']:g} | {budget} | {len(r['seeds'])} | "
             f"{100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f} | "

@@ -1,6 +1,7 @@
 """Run folders and checkpoints.
 
-A checkpoint is a folder: ``config.json`` (the frozen config that made it), ``meta.json``
+A checkpoint is a folder: ``config.json`` (the frozen config that made it, with its
+``schema_version``; see :func:`migrate_config`), ``meta.json``
 (package, torch, gymnasium, Meta-World and MuJoCo versions, git revision, seed, time, torch
 threads) and one ``<name>.safetensors`` per module. Loading reads only JSON and safetensors, so a
 folder handed over by someone else cannot run code on this machine.
@@ -101,12 +102,74 @@ def config_to_dict(config: Any) -> dict[str, Any]:
     return dataclasses.asdict(config)
 
 
-def config_from_dict(cls: type[T], data: dict[str, Any], source: str = "config") -> T:
-    """Rebuild a (possibly nested) dataclass config from a dict, refusing unknown keys by name."""
+SCHEMA_KEY = "schema_version"
+"""Key of the layout version in a written ``config.json`` (absent: version 1)."""
+SCHEMA_VERSION = 2
+"""The layout this battle writes and reads: version 1 less the options version 2 retired."""
+RETIRED_IN_V2: dict[str, tuple[str, ...]] = {
+    "BattleConfig": ("critic_weight", "intention_follow", "intention_init", "intention_init_steps"),
+    "PebbleConfig": ("late_labels", "late_from", "late_every", "explore_bonus", "explore_decay"),
+    "RefitConfig": (
+        "intention",
+        "rollout_steps",
+        "rollout_rounds",
+        "rollout_share",
+        "rollout_seed",
+    ),
+}
+"""Per config class: the fields version 2 removed (options the measurements rejected; see
+docs/findings.md). A version-1 config drops them when it is read."""
+
+
+def with_schema(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` (a config as a dict) marked with the current :data:`SCHEMA_VERSION`."""
+    return {**data, SCHEMA_KEY: SCHEMA_VERSION}
+
+
+def schema_version(data: dict[str, Any], source: str = "config") -> int:
+    """The layout version of a read ``config.json`` (1 when unmarked); a newer one is refused."""
+    version = data.get(SCHEMA_KEY, 1)
+    if not isinstance(version, int) or not 1 <= version <= SCHEMA_VERSION:
+        raise BattleError(
+            f"{source}: schema_version {version!r} is not one this battle reads "
+            f"(1 to {SCHEMA_VERSION}); a newer battle wrote it?"
+        )
+    return version
+
+
+def migrate_config(cls_name: str, data: dict[str, Any], version: int) -> dict[str, Any]:
+    """The one migration of read configs: ``data``, a ``cls_name`` config written at layout
+    ``version``, as the current layout has it (version 1: the retired fields dropped; their
+    values stay in the file, but no code reads them any more)."""
+    out = {k: v for k, v in data.items() if k != SCHEMA_KEY}
+    if version < 2:
+        out = {k: v for k, v in out.items() if k not in RETIRED_IN_V2.get(cls_name, ())}
+    return out
+
+
+def retired_paths() -> set[str]:
+    """Dotted keys a version-1 run ``config.json`` may hold that version 2 dropped (the
+    attack's, its ``pebble``'s and a ``battle pbrl`` run's own), and the version key."""
+    pebble = RETIRED_IN_V2["PebbleConfig"]
+    return {SCHEMA_KEY, *RETIRED_IN_V2["BattleConfig"], *pebble, *(f"pebble.{k}" for k in pebble)}
+
+
+def config_from_dict(
+    cls: type[T], data: dict[str, Any], source: str = "config", version: int | None = None
+) -> T:
+    """Rebuild a (possibly nested) dataclass config from a dict, refusing unknown keys by name.
+
+    ``data`` may be a ``config.json`` of any layout version this battle reads (the
+    ``schema_version`` key, else ``version``, else 1): :func:`migrate_config` brings it up
+    to date first, and its nested configs likewise.
+    """
     import typing
 
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls} is not a dataclass")
+    if version is None or SCHEMA_KEY in data:
+        version = schema_version(data, source)
+    data = migrate_config(cls.__name__, data, version)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
@@ -116,7 +179,7 @@ def config_from_dict(cls: type[T], data: dict[str, Any], source: str = "config")
     for name, value in data.items():
         hint = hints.get(name)
         if isinstance(value, dict) and isinstance(hint, type) and dataclasses.is_dataclass(hint):
-            value = config_from_dict(hint, value, f"{source}.{name}")
+            value = config_from_dict(hint, value, f"{source}.{name}", version)
         elif isinstance(value, list):
             value = tuple(value)
         kwargs[name] = value

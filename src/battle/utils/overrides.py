@@ -118,4 +118,39 @@ def apply_overrides(config: T, text: str) -> T:
     return _set(config, items) if items else config
 
 
-__all__ = ["apply_overrides", "convert", "parse_overrides"]
+def config_overrides(config: Any, base: Any) -> dict[str, Any]:
+    """Every field in which ``config`` differs from ``base`` (both dataclass configs of one
+    class), as ``{dotted path: value}`` in field order (tuples as lists): the overrides that
+    turn ``base`` into ``config``."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        mine, theirs = getattr(config, f.name), getattr(base, f.name)
+        if dataclasses.is_dataclass(mine) and type(mine) is type(theirs):
+            out.update({f"{f.name}.{k}": v for k, v in config_overrides(mine, theirs).items()})
+        elif mine != theirs:
+            out[f.name] = list(mine) if isinstance(mine, tuple) else mine
+    return out
+
+
+def format_overrides(overrides: dict[str, Any]) -> str:
+    """``{path: value}`` as ``path=value`` text that :func:`apply_overrides` reads back."""
+
+    def text(value: Any) -> str:
+        if value is None:
+            return "none"
+        if isinstance(value, bool):
+            return str(value).lower()
+        if isinstance(value, list | tuple):
+            return ",".join(text(v) for v in value)
+        return str(value)
+
+    return " ".join(f"{path}={text(value)}" for path, value in overrides.items())
+
+
+__all__ = [
+    "apply_overrides",
+    "config_overrides",
+    "convert",
+    "format_overrides",
+    "parse_overrides",
+]

@@ -20,7 +20,14 @@ from pathlib import Path
 from typing import Any
 
 from battle.errors import BattleError
-from battle.utils.checkpoint import read_json, write_json
+from battle.utils.checkpoint import (
+    SCHEMA_VERSION,
+    read_json,
+    retired_paths,
+    schema_version,
+    with_schema,
+    write_json,
+)
 
 try:
     import fcntl
@@ -129,9 +136,12 @@ def prepare_run_folder(
 ) -> bool:
     """Write (or, for an existing run, check) ``config.json`` and ``scenario.json``.
 
-    Returns whether the folder already held a run. Resuming is refused when ``resume`` is
-    False, or when the config differs in a key not named in ``resumable`` (nested keys are
-    dotted, e.g. ``pebble.total_steps``) or the scenario differs.
+    ``config.json`` gets the current ``schema_version``; a run folder of an older layout resumes
+    as if its retired keys were gone (:func:`battle.utils.checkpoint.migrate_config`).
+
+        Returns whether the folder already held a run. Resuming is refused when ``resume`` is
+        False, or when the config differs in a key not named in ``resumable`` (nested keys are
+        dotted, e.g. ``pebble.total_steps``) or the scenario differs.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     scen_dict: dict[str, Any] = {
@@ -142,7 +152,7 @@ def prepare_run_folder(
     if isinstance(scenario.victim, str | Path):
         scen_dict["victim"] = str(scenario.victim)  # `battle eval` attacks the same victim
     scen = json.loads(json.dumps(scen_dict))
-    new = json.loads(json.dumps(config))
+    new = json.loads(json.dumps(with_schema(config)))
     existing = latest_checkpoint(out_dir) is not None or any(
         (out_dir / m).is_file() for m in markers
     )
@@ -150,8 +160,11 @@ def prepare_run_folder(
         if not resume:
             raise BattleError(f"{out_dir} already holds a run; resume it or pick another folder")
         if (out_dir / "config.json").is_file():
-            old, flat_new = _flatten(read_json(out_dir / "config.json")), _flatten(new)
+            held = read_json(out_dir / "config.json")
+            old, flat_new = _flatten(held), _flatten(new)
             changed = sorted(k for k in set(old) | set(flat_new) if old.get(k) != flat_new.get(k))
+            if schema_version(held, f"{out_dir}/config.json") < SCHEMA_VERSION:
+                changed = [k for k in changed if k not in retired_paths()]  # migrated on load
             allowed = set(resumable)
             refused = [k for k in changed if k not in allowed]
             if refused:
