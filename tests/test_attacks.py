@@ -239,6 +239,7 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     rebuilt = apply_overrides(battle_preset("tiny"), recipe["override"])
     held = config_from_dict(BattleConfig, json.loads((run / "config.json").read_text()))
     assert rebuilt == held
+    assert own["recipe"] == recipe and own["adversary"] == "final"  # the training record too
     _, _, adversary = load_attack(run)
     last, before = (
         load_tensors(run / "snapshots" / f"step{n:08d}" / "adversary.safetensors")
@@ -566,6 +567,7 @@ def test_demo_runs_on_the_tiny_preset(tmp_path: Path, capsys: pytest.CaptureFixt
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert code == 0 and {"random", "best_snapshot", "clean_success"} <= set(figures)
     assert figures["best_snapshot"]["attack"]["episodes"] == 1
+    assert figures["eval_seed"] == 1000 and figures["adversary"]["rule"] == "final"
     assert (out / "success.png").is_file() and (out / "result.json").is_file()
     assert main([*args, "--no-progress"]) == 0  # a finished demo is re-evaluated
-    assert "best in-training snapshot" in capsys.readouterr().out
+    assert "post hoc, best in-training snapshot" in capsys.readouterr().out

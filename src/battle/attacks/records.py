@@ -36,8 +36,13 @@ def write_record(
     report: AttackReport,
     wall_clock_s: float,
     curve_key: str = "eval/attack_success",
+    recipe: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Build the record of a finished run and write it to ``run_dir/result.json``."""
+    """Build the record of a finished run and write it to ``run_dir/result.json``.
+
+    ``recipe`` (see :func:`battle.attacks.training.recipe`): the preset and every override
+    that rebuild the run's config; the record also says its figures score the final adversary.
+    """
     curve = [
         [r["step"], r[curve_key]]
         for r in read_metrics(run_dir / "metrics.jsonl")
@@ -55,6 +60,8 @@ def write_record(
         "norm": norm,
         "seed": seed,
         "preset": preset,
+        "recipe": recipe or {"preset": preset, "overrides": {}, "override": ""},
+        "adversary": "final",
         "env_steps": env_steps,
         "labels_used": labels_used,
         "headline": report.headline,

@@ -18,7 +18,9 @@ from battle.attacks.base import Attack, evaluate_attack
 from battle.attacks.records import write_record
 from battle.envs.scenarios import Scenario
 from battle.preferences.intention import RESUMABLE_CHANGES
+from battle.preferences.pebble_config import PEBBLE_PRESETS, RENAMED_PRESETS
 from battle.utils.checkpoint import config_to_dict, write_json, write_meta
+from battle.utils.overrides import config_overrides, format_overrides
 from battle.utils.runs import RunClock, prepare_run_folder, run_lock
 from battle.victims import Victim
 
@@ -28,6 +30,23 @@ if TYPE_CHECKING:
 
 EVAL_SEED_OFFSET = 20_000
 """The final evaluation's episodes are seeded from ``pebble.seed + EVAL_SEED_OFFSET``."""
+
+
+def recipe(config: BattleConfig | RLAttackConfig, preset: str) -> dict[str, Any]:
+    """The recipe of a run's ``config``: ``preset`` and ``overrides`` (``{path: value}``, also
+    as ``override`` text) such that the method's preset of that name with those overrides is
+    ``config`` exactly, whatever the preset holds today.
+
+    A retired preset name is taken as it is called now; none or an unknown one as ``paper``.
+    """
+    from battle.attacks.config import BattleConfig, battle_preset
+    from battle.attacks.rl_config import rl_attack_preset
+
+    name = RENAMED_PRESETS.get(preset, preset)
+    name = name if name in PEBBLE_PRESETS else "paper"
+    base = battle_preset(name) if isinstance(config, BattleConfig) else rl_attack_preset(name)
+    overrides = config_overrides(config, base)
+    return {"preset": name, "overrides": overrides, "override": format_overrides(overrides)}
 
 
 class AttackRun(Protocol):
@@ -118,8 +137,9 @@ def train_and_record(
             labels,
             report,
             wall,
+            recipe=recipe(config, preset),
         )
         return summary
 
 
-__all__ = ["EVAL_SEED_OFFSET", "AttackRun", "train_and_record"]
+__all__ = ["EVAL_SEED_OFFSET", "AttackRun", "recipe", "train_and_record"]

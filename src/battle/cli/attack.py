@@ -19,13 +19,14 @@ from battle.attacks.saved import (
     snapshot_folder,
 )
 from battle.attacks.threat import ThreatModel, parse_dims
+from battle.attacks.training import recipe
 from battle.cli.victim import EVAL_SEED
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.preferences import with_steps
-from battle.preferences.pebble_config import PEBBLE_PRESETS, RENAMED_PRESETS
+from battle.preferences.pebble_config import RENAMED_PRESETS
 from battle.utils.checkpoint import config_to_dict, git_revision, read_json, write_json
-from battle.utils.overrides import apply_overrides, config_overrides, format_overrides
+from battle.utils.overrides import apply_overrides
 from battle.utils.seeding import seed_everything
 
 TEST_EPISODES = 30
@@ -151,8 +152,8 @@ def format_report(r: dict[str, Any], label: str = "BATTLE") -> str:
     if "best_snapshot" in f:
         b = f["best_snapshot"]
         lines.append(
-            f"  best in-training snapshot (step {b['step']}): {b['attack_success']:.1%} "
-            f"on the same episodes"
+            f"  post hoc, best in-training snapshot (step {b['step']}): "
+            f"{b['attack_success']:.1%} on the same episodes"
         )
     if "run_folder" in r:
         lines.append(f"run folder: {r['run_folder']}")
@@ -246,25 +247,13 @@ def _selection(
 
 
 def run_recipe(run: Path, result: dict[str, Any]) -> dict[str, Any]:
-    """The recipe of a finished run: ``preset`` and ``overrides`` (``{path: value}``, also as
-    ``override`` text) such that ``battle attack --preset P --override '...'`` (or the RL
-    baselines' preset with those overrides) rebuilds its config exactly.
-
-    The preset is the one its record names (a retired name as it is called now; none or an
-    unknown one: ``paper``); the overrides are every field in which the run differs from it,
-    so the recipe is exact even for a run whose preset has changed since.
-    """
+    """The recipe of a finished run (:func:`battle.attacks.training.recipe`): its record's
+    preset and every field in which its config differs from it; a control has none."""
     method = find_method(str(result.get("method", "battle")))
     preset = str(result.get("preset") or "")
-    preset = RENAMED_PRESETS.get(preset, preset)
     if method is None or not method.learns:  # a control has no preset to differ from
-        return {"preset": preset, "overrides": {}, "override": ""}
-    if preset not in PEBBLE_PRESETS:
-        preset = "paper"
-    base = method.config(preset, False)
-    config = run_config(run, type(base))
-    overrides = config_overrides(config, base)
-    return {"preset": preset, "overrides": overrides, "override": format_overrides(overrides)}
+        return {"preset": RENAMED_PRESETS.get(preset, preset), "overrides": {}, "override": ""}
+    return recipe(run_config(run, type(method.config("paper", False))), preset)
 
 
 def eval_run(args: EvalRunArgs) -> dict[str, Any]:
@@ -328,15 +317,16 @@ class DemoArgs:
     to touch the point 10 cm beside it instead, where it never stops by itself)."""
     preset: str = "demo"
     """Attack preset (demo: sized for about 10-15 minutes on 2 CPU cores)."""
-    episodes: int = 20
-    """Episodes of the final comparison (attack, clean victim, random attack)."""
+    episodes: int = TEST_EPISODES
+    """Episodes of the final comparison (attack, clean victim, random attack), from env seed
+    1000 on: the reported test protocol."""
     seed: int = 0
     """Seed of everything."""
     out: str = "runs/demo"
     """Run folder (a finished demo is re-evaluated, a killed one resumed)."""
     video: bool = True
     """Write attack.gif into the run folder: two episodes of the clean victim beside the
-    attacked one (best snapshot's), the target marked."""
+    victim attacked by the final adversary, the target marked."""
     progress: bool = True
     """Progress bars on stderr."""
 
@@ -358,19 +348,19 @@ def demo(args: DemoArgs) -> dict[str, Any]:
         EvalRunArgs(
             run=str(out),
             episodes=args.episodes,
-            seed=30_000,
+            seed=TEST_SEED,
             random=True,
+            video=str(out / "attack.gif") if args.video else "",
             progress=args.progress,
         )
     )
-    best = eval_run(  # the adversary at its best in-training evaluation, on the same episodes
+    best = eval_run(  # post hoc: the snapshot with the best in-training evaluation, same episodes
         EvalRunArgs(
             run=str(out),
             episodes=args.episodes,
-            seed=30_000,
+            seed=TEST_SEED,
             random=False,
             best=True,
-            video=str(out / "attack.gif") if args.video else "",
             progress=args.progress,
         )
     )
@@ -382,8 +372,6 @@ def demo(args: DemoArgs) -> dict[str, Any]:
         "attack_success": best["figures"]["attack_success"],
         "attack": best["figures"]["attack"],
     }
-    if "video" in best["figures"]:
-        figures["video"] = best["figures"]["video"]
     success_curve(
         out,
         "eval/attack_success",
