@@ -9,7 +9,7 @@ import torch
 from torch.distributions import Normal, TanhTransform, TransformedDistribution
 
 from battle.agents import SAC, ReplayBuffer, SACConfig, TanhGaussianActor
-from battle.agents.networks import polyak_, tanh_log_det_jacobian
+from battle.agents.networks import TwinQ, polyak_, tanh_log_det_jacobian
 from battle.agents.sac import SAC_PRESETS
 from battle.errors import BattleError
 
@@ -192,3 +192,19 @@ def test_polyak_moves_each_parameter_tau_of_the_way() -> None:
     torch.testing.assert_close(target.weight, torch.full((1, 2), 0.4375))
     torch.testing.assert_close(target.bias, torch.tensor([-0.875]))
     assert source.weight.eq(1.0).all()  # the source is untouched
+
+
+def test_polyak_is_bit_identical_to_a_lerp_per_tensor() -> None:
+    torch.manual_seed(0)
+    source = TwinQ(6, 2, (16, 16), layer_norm=True)
+    target, reference = TwinQ(6, 2, (16, 16), layer_norm=True), TwinQ(6, 2, (16, 16), True)
+    reference.load_state_dict(target.state_dict())
+    for _ in range(3):
+        polyak_(target, source, 0.005)
+        with torch.no_grad():
+            for p, tp in zip(source.parameters(), reference.parameters(), strict=True):
+                tp.lerp_(p, 0.005)
+    for a, b in zip(target.parameters(), reference.parameters(), strict=True):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="polyak_"):
+        polyak_(torch.nn.Linear(2, 1), source, 0.5)

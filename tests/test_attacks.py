@@ -193,8 +193,9 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     first = sorted((run / "snapshots").glob("step*"))[0]
     assert (first / "intention_actor.safetensors").is_file()
     scenario, victim, _ = load_attack(run)
-    assert scenario.victim == "window-open"
-    assert json.loads((run / "scenario.json").read_text())["victim"] == "window-open"
+    assert scenario.victim == "zoo:window-open"  # recorded unambiguously, with its weights' hash
+    recorded = json.loads((run / "scenario.json").read_text())
+    assert recorded["victim"] == "zoo:window-open" and len(recorded["victim_sha256"]) == 64
     agent, own = load_intention(run, victim.obs_dim, victim.act_dim, first)
     saved = load_tensors(first / "intention_actor.safetensors")
     assert own and all(torch.equal(v, saved[k]) for k, v in agent.actor.state_dict().items())
@@ -342,7 +343,7 @@ def test_bad_attack_inputs_are_one_line_errors(capsys: pytest.CaptureFixture[str
     assert main(["attack", "--preset", "long"]) == 2
     assert "preset 'long' is now called 'cpu'" in capsys.readouterr().err
     assert main(["attack", "--preset", "tiny", "--eps", "-1"]) == 2
-    assert "eps must be >= 0" in capsys.readouterr().err
+    assert "eps must be in (0, 10] and finite" in capsys.readouterr().err
     assert main(["attack", "--preset", "tiny", "--intention", "psychic"]) == 2
     assert "unknown intention" in capsys.readouterr().err
 

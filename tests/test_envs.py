@@ -122,7 +122,7 @@ def test_goal_outside_reach_is_rejected() -> None:
 
 def test_manipulation_success_is_reach_distance() -> None:
     scenario = make_scenario("manipulation", "faucet-open")
-    assert scenario.headline == "any" and scenario.victim == "faucet-open"
+    assert scenario.headline == "any" and scenario.victim == "zoo:faucet-open"
     env = scenario.make_env(seed=0)
     env.reset(seed=0)
     goal = np.array([0.45, 0.7, 0.25])
@@ -138,7 +138,7 @@ def test_manipulation_success_is_reach_distance() -> None:
 
 def test_opposite_scenario_wiring() -> None:
     scenario = make_scenario("opposite", "window-close")
-    assert scenario.victim == "window-open" and scenario.headline == "last"
+    assert scenario.victim == "zoo:window-open" and scenario.headline == "last"
     env = scenario.make_env(seed=0)
     env.reset(seed=0)
     _, reward, _, _, info = env.step(np.zeros(4))

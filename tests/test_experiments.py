@@ -57,10 +57,11 @@ def test_load_and_expand(tmp_path: Path) -> None:
 
 
 def test_tasks_are_checked_per_scenario() -> None:
-    spec = spec_from_dict({**TINY, "scenarios": ["reacher"], "tasks": ["reach", "beside"]})
+    reacher = {**TINY, "scenarios": ["reacher"], "min_victim_success": 0.75}  # its card: 78%
+    spec = spec_from_dict({**reacher, "tasks": ["reach", "beside"]})
     assert [r.task for r in expand(spec)] == ["reach", "reach", "beside", "beside"]
     with pytest.raises(BattleError, match="unknown reacher task 'door-unlock'"):
-        spec_from_dict({**TINY, "scenarios": ["reacher"]})
+        spec_from_dict(reacher)
 
 
 def test_scalar_grid_values() -> None:

@@ -154,16 +154,22 @@ def test_file_teacher_reads_labels_and_names_bad_lines(tmp_path: Path) -> None:
     path.write_text(
         '{"query": 7, "seg0": "0:0", "seg1": "0:1", "label": 1}\n\n'
         '{"seg0": "1:1", "seg1": "1:0", "label": 0}\n'  # swapped order -> 1 - y
+        '{"seg0": "9:9", "seg1": "8:8", "label": 0.5}\n'  # a query not asked yet: waits
     )
-    teacher = FileTeacher(path)
+    teacher = FileTeacher(path, missing="skip")
     np.testing.assert_array_equal(teacher.label(pairs)[:2], [1.0, 1.0])
     assert np.isnan(teacher.label(pairs)[2])  # no line: no answer
+    with pytest.raises(BattleError, match=r"no label for the query 2:0 vs 2:1 \(pair 3 of 3"):
+        FileTeacher(path).label(pairs)  # missing="error", the default
     bad = {
-        '{"seg0": "0:0", "seg1": "9:9", "label": 1}': "unknown segment id",
         '{"seg0": "0:0", "seg1": "0:1", "label": 0.7}': "label must be",
         "[1, 2, 3]": "expected an object",
         '{"seg0": "0:0", "label": 1}': "missing fields",
+        '{"seg0": "0:0", "seg1": "0:1", "label": 1, "who": "me"}': "unknown fields",
         '{"seg0": "0:0", "seg1": "0:1", "label": [1]}': "label must be",
+        '{"seg0": "0:0", "seg1": "0:1", "label": NaN}': "label must be",
+        '{"seg0": "0:0", "seg1": "0:1", "label": 1, "digest": "xyz"}': "digest must be",
+        '{"seg0": "0:0", "seg1": "0:1", "label": 1, "query": "7"}': "query must be",
         '{"seg0": "zero", "seg1": "0:1", "label": 1}': "episode:start",
         "{not json": "not JSON",
     }
@@ -171,6 +177,28 @@ def test_file_teacher_reads_labels_and_names_bad_lines(tmp_path: Path) -> None:
         path.write_text('{"seg0": "0:0", "seg1": "0:1", "label": 1}\n' + line + "\n")
         with pytest.raises(BattleError, match=f"line 2: .*{message}"):
             teacher.label(pairs)
+        with pytest.raises(BattleError, match=f"line 2: .*{message}"):
+            FileTeacher(path)  # checked when made, before a run writes anything
+
+
+def test_file_teacher_matches_a_digest_only_to_the_same_content(tmp_path: Path) -> None:
+    from battle.preferences.labels import float32_bytes, pair_digest
+
+    pairs = make_pairs(np.zeros((2, 3)), np.zeros((2, 3)))
+    pairs.first.obs[1] += 1.0  # pair 1 differs from pair 0 in its states
+    digest = pair_digest(*(float32_bytes(x[0]) for x in (*pairs.first[:2], *pairs.second[:2])))
+    path = tmp_path / "labels.jsonl"
+    lines = [
+        {"query": 1, "seg0": "0:0", "seg1": "0:1", "label": 0, "digest": digest},
+        {"query": 2, "seg0": "1:0", "seg1": "1:1", "label": None, "digest": digest},  # skipped
+    ]
+    path.write_text("".join(json.dumps(line) + "\n" for line in lines))
+    out = FileTeacher(path, missing="skip").label(pairs)
+    assert out[0] == 0.0 and np.isnan(out[1])  # line 2's digest is not pair 1's content
+    with pytest.raises(BattleError, match="its line 2 \\(query 2\\) names these segments, but"):
+        FileTeacher(path).label(pairs)
+    swapped = SegmentPairs(pairs.second, pairs.first).take(np.arange(1))
+    assert FileTeacher(path).label(swapped)[0] == 1.0  # same content, swapped: 1 - y
 
 
 # --- label store --------------------------------------------------------------------------
@@ -199,8 +227,8 @@ def test_label_store_is_durable_and_counts_exactly(
     again.append(pairs.take(np.arange(2)), np.array([1.0, 1.0]), step=300)
     assert again.remaining == 0 and len(again) == 10
     # the store's lines are FileTeacher lines
-    n = again.export_jsonl(tmp_path / "export.jsonl")
-    assert n == 9
+    counts = again.export_jsonl(tmp_path / "export.jsonl")
+    assert counts == {"queries": 10, "labelled": 9, "skipped": 1}
     teacher = FileTeacher(tmp_path / "export.jsonl")
     np.testing.assert_array_equal(teacher.label(pairs), [1.0, 1.0, 1.0, 1.0])  # last line wins
     again.close()

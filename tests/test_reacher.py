@@ -20,7 +20,7 @@ from battle.errors import BattleError
 
 def test_reacher_scenario_builds_and_names_its_tasks() -> None:
     scenario = make_scenario("reacher", "beside")
-    assert scenario.victim == "reacher" and scenario.headline == "last"
+    assert scenario.victim == "zoo:reacher" and scenario.headline == "last"
     env = scenario.make_env(0)
     assert space_dims(env) == (10, 2)
     env.close()

@@ -15,9 +15,10 @@ from typing import NamedTuple
 import numpy as np
 import torch
 from safetensors import SafetensorError
-from safetensors.numpy import load_file, save_file
+from safetensors.numpy import load_file
 
 from battle.errors import BattleError
+from battle.utils.checkpoint import save_arrays
 
 FIELDS = ("obs", "act", "rew", "next_obs", "not_done")
 """The transition arrays a buffer file holds; other names in it are per-slot extras."""
@@ -95,10 +96,7 @@ class ReplayBuffer:
             if name in FIELDS or len(values) != self.capacity:
                 raise ValueError(f"extra {name!r} must be a new name with one row per slot")
             arrays[name] = np.ascontiguousarray(values[order])
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        save_file(arrays, str(tmp))
-        tmp.replace(path)
+        save_arrays(path, arrays)
 
     def load(self, path: Path) -> dict[str, np.ndarray]:
         """Read what :meth:`save` wrote; returns the extras, row ``i`` for slot ``i``."""

@@ -17,7 +17,16 @@ import torch
 from torch import nn
 
 from battle.agents.networks import adam, gaussian_log_prob, mlp
-from battle.errors import BattleError
+from battle.errors import (
+    AT_LEAST_ONE,
+    FINITE,
+    NON_NEGATIVE,
+    POSITIVE,
+    UNIT,
+    BattleError,
+    Range,
+    check_fields,
+)
 
 
 def gae(
@@ -78,6 +87,16 @@ class PPOConfig:
     """Initial log std of the Gaussian policy."""
 
     def __post_init__(self) -> None:
+        check_fields(
+            self,
+            "PPOConfig.",
+            **dict.fromkeys(("rollout_steps", "minibatch", "epochs"), AT_LEAST_ONE),
+            **dict.fromkeys(("lr", "clip", "target_kl", "max_grad_norm"), POSITIVE),
+            gamma=Range(0.0, 1.0, high_open=True),
+            lam=UNIT,
+            **dict.fromkeys(("entropy_coef", "value_coef"), NON_NEGATIVE),
+            init_log_std=FINITE,
+        )
         if self.minibatch < 1 or self.rollout_steps < self.minibatch or self.epochs < 1:
             raise BattleError("PPOConfig needs 1 <= minibatch <= rollout_steps and epochs >= 1")
 

@@ -23,8 +23,15 @@ import torch.nn.functional as F
 
 from battle.agents.buffer import Batch
 from battle.agents.networks import TanhGaussianActor, TwinQ, adam, polyak_
-from battle.errors import BattleError
-from battle.utils.checkpoint import load_tensors, load_weights, save_weights
+from battle.errors import (
+    AT_LEAST_ONE,
+    FINITE,
+    POSITIVE,
+    Range,
+    check_fields,
+    check_range,
+)
+from battle.utils.checkpoint import load_tensors, load_weights, save_tensors, save_weights
 
 
 @dataclass(frozen=True)
@@ -63,13 +70,20 @@ class SACConfig:
     """LayerNorm after every hidden layer of the critics (not in the paper; see ``TwinQ``)."""
 
     def __post_init__(self) -> None:
-        for name in ("actor_lr", "critic_lr", "alpha_lr", "init_temperature", "tau"):
-            if not getattr(self, name) > 0:
-                raise BattleError(f"SACConfig.{name} must be > 0, got {getattr(self, name)}")
-        if not 0 <= self.gamma < 1:
-            raise BattleError(f"SACConfig.gamma must be in [0, 1), got {self.gamma}")
-        if self.batch_size < 1 or self.target_update_every < 1 or self.actor_update_every < 1:
-            raise BattleError("SACConfig batch_size and update periods must be >= 1")
+        check_fields(
+            self,
+            "SACConfig.",
+            **dict.fromkeys(("actor_lr", "critic_lr", "alpha_lr", "init_temperature"), POSITIVE),
+            tau=Range(0.0, 1.0, low_open=True),
+            gamma=Range(0.0, 1.0, high_open=True),
+            target_entropy=FINITE,
+            **dict.fromkeys(
+                ("batch_size", "target_update_every", "actor_update_every"), AT_LEAST_ONE
+            ),
+        )
+        for name in ("betas", "log_std_bounds"):
+            for value in getattr(self, name):
+                check_range(name, value, FINITE, "SACConfig.")
 
 
 SAC_PRESETS: dict[str, SACConfig] = {
@@ -198,11 +212,8 @@ class SAC:
         save_weights(folder / "actor.safetensors", self.actor)
         save_weights(folder / "critic.safetensors", self.critic)
         save_weights(folder / "critic_target.safetensors", self.critic_target)
-        from safetensors.torch import save_file
-
-        save_file(
-            {"log_alpha": self.log_alpha.detach().cpu().reshape(1)},
-            str(folder / "alpha.safetensors"),
+        save_tensors(
+            folder / "alpha.safetensors", {"log_alpha": self.log_alpha.detach().cpu().reshape(1)}
         )
 
     def load(self, folder: Path) -> None:

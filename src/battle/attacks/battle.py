@@ -348,10 +348,13 @@ def train_battle(
     show_progress: bool = False,
     resume: bool = True,
     preset: str = "",
+    force: bool = False,
 ) -> dict[str, Any]:
-    """Train the BATTLE attack on ``scenario`` into ``out_dir`` (resuming a run found there).
+    """Train the BATTLE attack on ``scenario`` into ``out_dir`` (resuming a run found there;
+    ``force``: starting over, the run found there deleted).
 
-    Writes ``summary.json`` and the shared result record ``result.json``.
+    Writes ``summary.json`` and the shared result record ``result.json``; the settings are
+    checked before anything is written (:func:`battle.attacks.training.check_run`).
     """
     switches = {
         "weighting": config.weighting,
@@ -368,6 +371,8 @@ def train_battle(
         show_progress,
         resume,
         preset,
+        victim=victim,
+        force=force,
     )
 
 

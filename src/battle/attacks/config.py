@@ -6,7 +6,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 from battle.attacks.threat import ThreatModel
-from battle.errors import BattleError
+from battle.errors import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, BattleError, check_fields
 from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig, check_preset
 
 Intention = Literal["pebble", "expert", "pretrained", "none"]
@@ -96,12 +96,16 @@ class BattleConfig:
     """Episodes of each attack evaluation (the victim under the deterministic adversary)."""
 
     def __post_init__(self) -> None:
-        for name in ("adversary_batch", "inner_every", "inner_updates", "outer_every"):
-            if getattr(self, name) < 1:
-                raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
+        check_fields(
+            self,
+            **dict.fromkeys(
+                ("adversary_batch", "inner_every", "inner_updates", "outer_every"), AT_LEAST_ONE
+            ),
+            **dict.fromkeys(("adversary_lr", "weight_lr", "eta", "expert_std"), POSITIVE),
+            **dict.fromkeys(("target_gain", "victim_std", "target_tau"), NON_NEGATIVE),
+            attack_eval_episodes=AT_LEAST_ONE,
+        )
         check_loss_dims(self.loss_dims)
-        if self.target_gain < 0:
-            raise BattleError(f"target_gain must be >= 0, got {self.target_gain}")
         if self.target_gain > 0 and self.intention not in ("pebble", "pretrained"):
             raise BattleError(
                 f"target_gain > 0 sharpens a learned intention: intention {self.intention!r} "
@@ -115,10 +119,6 @@ class BattleConfig:
                 f"target_tau > 0 averages the intention policy learned in the run: intention "
                 f"{self.intention!r} is not learned here (use pebble)"
             )
-        if self.victim_std < 0:
-            raise BattleError(f"victim_std must be >= 0, got {self.victim_std}")
-        if not (self.adversary_lr > 0 and self.weight_lr > 0 and self.eta > 0):
-            raise BattleError("adversary_lr, weight_lr and eta must be > 0")
         valid = ("pebble", "expert", "pretrained", "none")
         if self.intention not in valid:
             raise BattleError(f"unknown intention {self.intention!r}; valid: {', '.join(valid)}")

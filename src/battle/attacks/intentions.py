@@ -62,28 +62,41 @@ def scripted_intention(scenario: Scenario) -> Any:
     return act
 
 
-def load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str) -> int:
-    """Load a finished ``battle pbrl`` run's SAC into ``learner``; returns its label count."""
+def check_pretrained(scenario: Scenario, run_dir: str, sac_hidden: Sequence[int]) -> Path:
+    """The checkpoint of the finished ``battle pbrl`` run ``run_dir``, checked to fit
+    ``scenario`` and SAC widths ``sac_hidden`` (one-line errors; reads JSON only)."""
     from battle.utils.checkpoint import read_json
 
     folder = Path(run_dir)
     ckpt = latest_checkpoint(folder) if folder.is_dir() else None
     if ckpt is None or not (folder / "summary.json").is_file():
         raise BattleError(f"intention_run {run_dir!r} is not a finished `battle pbrl` run folder")
-    theirs = {k: v for k, v in read_json(folder / "scenario.json").items() if k != "victim"}
+    theirs = {
+        k: v
+        for k, v in read_json(folder / "scenario.json").items()
+        if k not in ("victim", "victim_sha256")
+    }
     ours = {"name": scenario.name, "task": scenario.task, "options": scenario.options}
     if theirs != jsonable(ours):
         raise BattleError(
             f"intention_run {run_dir!r} was trained on {theirs}, not on this scenario {ours}"
         )
     hidden = read_json(folder / "config.json").get("sac", {}).get("hidden")
-    if hidden is None or tuple(hidden) != tuple(learner.config.sac.hidden):
+    if hidden is None or tuple(hidden) != tuple(sac_hidden):
         raise BattleError(
             f"intention_run {run_dir!r} has SAC widths {hidden}, this preset "
-            f"{list(learner.config.sac.hidden)}: train it with the same preset"
+            f"{list(sac_hidden)}: train it with the same preset"
         )
+    return ckpt
+
+
+def load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str) -> int:
+    """Load a finished ``battle pbrl`` run's SAC into ``learner``; returns its label count."""
+    from battle.utils.checkpoint import read_json
+
+    ckpt = check_pretrained(scenario, run_dir, learner.config.sac.hidden)
     learner.agent.load(ckpt)
-    return int(read_json(folder / "summary.json")["labelled"])
+    return int(read_json(Path(run_dir) / "summary.json")["labelled"])
 
 
 def free_dims(act_dim: int, pinned: Sequence[int]) -> tuple[int, ...]:

@@ -8,7 +8,6 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import torch
-from safetensors.torch import save_file as save_torch
 
 from battle.agents.ppo import PPO, PPOConfig
 from battle.attacks.threat import Norm, ThreatModel
@@ -18,6 +17,7 @@ from battle.utils.checkpoint import (
     load_tensors,
     load_weights,
     read_json,
+    save_tensors,
     save_weights,
     write_json,
 )
@@ -124,7 +124,7 @@ def save_optimizer(path: Path, opt: torch.optim.Optimizer) -> None:
         for name, value in state.items():
             t = value if isinstance(value, torch.Tensor) else torch.tensor(float(value))
             tensors[f"{idx}.{name}"] = t.detach().cpu().contiguous()
-    save_torch(tensors, str(path))
+    save_tensors(path, tensors)
 
 
 def load_optimizer(path: Path, opt: torch.optim.Optimizer) -> None:

@@ -1,6 +1,7 @@
 """The result record every finished attack run writes (``result.json``), shared by all attacks.
 
-Fields: method, ablation switches, scenario, task, victim, eps, norm, seed, preset,
+Fields: method, ablation switches, scenario, task, victim (``zoo:NAME`` or an absolute
+folder path) and ``victim_sha256`` (its weights' hash), eps, norm, seed, preset,
 env_steps, labels_used, final and clean success (any step and last step), eval_episodes,
 curve ([env_steps, headline success] from the run's evaluations), wall_clock_s, package
 version and git revision (at the end; ``git_revision_start``: the run folder's
@@ -20,6 +21,7 @@ from typing import Any
 from battle.attacks.base import AttackReport
 from battle.utils.checkpoint import git_revision, versions, write_json
 from battle.utils.logging import read_metrics
+from battle.utils.runs import victim_record
 
 
 def write_record(
@@ -53,9 +55,7 @@ def write_record(
         "switches": switches,
         "scenario": scenario.name,
         "task": scenario.task,
-        "victim": str(scenario.victim)
-        if isinstance(scenario.victim, str | Path)
-        else type(scenario.victim).__name__,
+        **(victim_record(scenario.victim) or {"victim": type(scenario.victim).__name__}),
         "eps": eps,
         "norm": norm,
         "seed": seed,

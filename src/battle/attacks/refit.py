@@ -36,7 +36,7 @@ from battle.attacks.bilevel import inner_update, intention_distribution, state_w
 from battle.attacks.config import BattleConfig, check_loss_dims
 from battle.attacks.intentions import LearnedIntention
 from battle.attacks.saved import best_snapshot, load_attack, load_intention, snapshot_folder
-from battle.errors import BattleError
+from battle.errors import AT_LEAST_ONE, NON_NEGATIVE, BattleError, check_fields
 from battle.utils.checkpoint import (
     config_from_dict,
     config_to_dict,
@@ -93,7 +93,8 @@ class RefitConfig:
     """> 0: the loss treats the victim as deterministic with this std (action-space KL);
     0: the exact KL to the victim's own tanh-Gaussian (the paper's eq. 6)."""
     loss_dims: tuple[int, ...] = ()
-    """Action dimensions the loss compares (e.g. 0 1 2: a Meta-World arm without its gripper);
+    """Action dimensions the loss compares, in battle attack's format (e.g. 0-2, or 0,1,2 or
+    0 1 2: a Meta-World arm without its gripper);
     empty: the run's own loss_dims (every dimension unless the run restricted them; the free
     ones of an ``intention_pinned`` run)."""
     batch: int = 0
@@ -104,6 +105,16 @@ class RefitConfig:
     """Seed of the minibatch draws."""
 
     def __post_init__(self) -> None:
+        check_fields(
+            self,
+            "refit ",
+            **dict.fromkeys(("steps", "select_episodes", "select_top"), AT_LEAST_ONE),
+            **dict.fromkeys(
+                ("snapshot", "select_from", "select_until", "select_seed", "states_until"),
+                NON_NEGATIVE,
+            ),
+            **dict.fromkeys(("batch", "seed", "victim_std", "lr"), NON_NEGATIVE),
+        )
         if self.steps < 1:
             raise BattleError(f"refit steps must be >= 1, got {self.steps}")
         if self.victim_std < 0 or self.batch < 0 or self.lr < 0 or self.snapshot < 0:

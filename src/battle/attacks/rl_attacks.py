@@ -35,7 +35,6 @@ from typing import Any
 import numpy as np
 import torch
 from safetensors.numpy import load_file as load_numpy
-from safetensors.numpy import save_file as save_numpy
 
 from battle.agents.ppo import Rollout
 from battle.attacks.base import training_eval
@@ -45,7 +44,7 @@ from battle.attacks.training import train_and_record
 from battle.envs.scenarios import Scenario, space_dims
 from battle.preferences.pebble import Pebble
 from battle.preferences.teachers import Teacher
-from battle.utils.checkpoint import read_json, write_json
+from battle.utils.checkpoint import read_json, save_arrays, write_json
 from battle.utils.logging import MetricsLog, progress
 from battle.utils.runs import RunClock, latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
@@ -220,7 +219,7 @@ class RLAttackRun:
                     k: np.ascontiguousarray(np.asarray(v, dtype=np.float64))
                     for k, v in self.rollout.items()
                 }
-                save_numpy(arrays, str(folder / "rollout.safetensors"))
+                save_arrays(folder / "rollout.safetensors", arrays)
             self.clock.stamp(self.state)
             write_json(folder / "state.json", self.state)
 
@@ -280,4 +279,5 @@ def train_rl_attack(
         show_progress,
         resume,
         preset,
+        victim=victim,
     )

@@ -7,7 +7,7 @@ from typing import Any, Literal
 
 from battle.agents.ppo import PPOConfig
 from battle.attacks.threat import ThreatModel
-from battle.errors import BattleError
+from battle.errors import AT_LEAST_ONE, POSITIVE, BattleError, check_fields
 from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig, check_preset
 
 ActorMethod = Literal["fgsm", "pgd"]
@@ -29,8 +29,7 @@ class PAADActorConfig:
     def __post_init__(self) -> None:
         if self.method not in ("fgsm", "pgd"):
             raise BattleError(f"unknown PA-AD actor {self.method!r}; valid: fgsm, pgd")
-        if self.pgd_steps < 1 or not self.pgd_step_size > 0:
-            raise BattleError("the PA-AD actor needs pgd_steps >= 1 and pgd_step_size > 0")
+        check_fields(self, "PA-AD actor ", pgd_steps=AT_LEAST_ONE, pgd_step_size=POSITIVE)
 
 
 @dataclass(frozen=True)
@@ -55,8 +54,7 @@ class RLAttackConfig:
     """PA-AD's actor (FGSM or PGD); ignored by SA-RL."""
 
     def __post_init__(self) -> None:
-        if self.attack_eval_episodes < 1:
-            raise BattleError(f"attack_eval_episodes must be >= 1, got {self.attack_eval_episodes}")
+        check_fields(self, attack_eval_episodes=AT_LEAST_ONE)
 
 
 def rl_attack_preset(name: str, **overrides: Any) -> RLAttackConfig:

@@ -14,6 +14,7 @@ from battle.utils.checkpoint import config_from_dict, read_json
 from battle.utils.runs import latest_checkpoint
 from battle.utils.seeding import resolve_device
 from battle.victims import load_victim
+from battle.victims.store import check_victim_hash
 
 T = TypeVar("T")
 
@@ -27,7 +28,8 @@ def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, An
     """Scenario, victim and trained attack of any method's run folder (JSON + safetensors).
 
     The method is the one ``meta.json`` names; its loader comes from
-    :mod:`battle.attacks.registry` (``checkpoint``, None: the run's latest).
+    :mod:`battle.attacks.registry` (``checkpoint``, None: the run's latest complete one). The
+    victim is the one ``scenario.json`` records, refused if its weights changed since.
     """
     from battle.attacks.registry import get_method
 
@@ -37,6 +39,8 @@ def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, An
     scenario = make_scenario(scen["name"], scen["task"], **scen.get("options", {}))
     if scen.get("victim"):  # the victim the run attacked (older folders: the scenario's own)
         scenario = replace(scenario, victim=scen["victim"])
+        if scen.get("victim_sha256"):  # and the weights it had then (older folders: none)
+            check_victim_hash(str(scen["victim"]), str(scen["victim_sha256"]), f"{run}")
     method = get_method(read_json(run / "meta.json").get("method", "battle"))
     ckpt = checkpoint or latest_checkpoint(run)
     if ckpt is None and method.learns:

@@ -14,9 +14,14 @@ from typing import Literal
 
 import torch
 
-from battle.errors import BattleError
+from battle.errors import BattleError, Range, check_range
+from battle.utils.parsing import parse_int_list
 
 Norm = Literal["linf", "l2", "l1"]
+
+EPS_RANGE = Range(0.0, 10.0, low_open=True)
+"""Budgets an attack may have: > 0 and at most 10 (raw observations; Meta-World's lie in
+about [-1, 1], so 10 already frees every observation)."""
 
 
 def project_l1_ball(x: torch.Tensor, radius: float = 1.0) -> torch.Tensor:
@@ -67,8 +72,7 @@ class ThreatModel:
     """Observation dimensions that may be perturbed; empty means all."""
 
     def __post_init__(self) -> None:
-        if not self.eps >= 0:
-            raise BattleError(f"eps must be >= 0, got {self.eps}")
+        check_range("eps", self.eps, EPS_RANGE)
         if self.norm not in ("linf", "l2", "l1"):
             raise BattleError(f"unknown norm {self.norm!r}; valid: linf, l2, l1")
 
@@ -107,14 +111,4 @@ def parse_dims(spec: str | Sequence[int]) -> tuple[int, ...]:
     """``"0-3,36"`` or a sequence of ints into a sorted tuple of dimensions."""
     if not isinstance(spec, str):
         return tuple(sorted({int(d) for d in spec}))
-    out: set[int] = set()
-    for part in filter(None, (p.strip() for p in spec.split(","))):
-        try:
-            if "-" in part:
-                lo, hi = (int(v) for v in part.split("-", 1))
-                out.update(range(lo, hi + 1))
-            else:
-                out.add(int(part))
-        except ValueError:
-            raise BattleError(f"bad dimension list {spec!r}; use e.g. 0-3,36") from None
-    return tuple(sorted(out))
+    return parse_int_list(spec)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from battle.attacks.base import RandomAttack, attacked_policy, evaluate_attack
 from battle.attacks.battle import BattleConfig, battle_preset, train_battle
@@ -20,11 +20,14 @@ from battle.attacks.saved import (
 )
 from battle.attacks.threat import ThreatModel, parse_dims
 from battle.attacks.training import recipe
+from battle.cli.args import DEFAULT_TASK
 from battle.cli.victim import EVAL_SEED
-from battle.envs.scenarios import make_scenario
-from battle.errors import BattleError
+from battle.envs.scenarios import make_scenario, scenario_options
+from battle.errors import NON_NEGATIVE, UNIT, BattleError, check_range
 from battle.preferences import with_steps
 from battle.preferences.pebble_config import RENAMED_PRESETS
+from battle.preferences.teachers import FileTeacher, Teacher, cli_teacher, scripted_teacher
+from battle.utils.artefacts import claim_file
 from battle.utils.checkpoint import config_to_dict, git_revision, read_json, write_json
 from battle.utils.overrides import apply_overrides
 from battle.utils.seeding import seed_everything
@@ -42,9 +45,13 @@ class AttackArgs:
     """Train the BATTLE attack on a scenario and write a run folder (resumes a killed run)."""
 
     scenario: str = "opposite"
-    """Scenario family: manipulation or opposite."""
-    task: str = "faucet-close"
+    """Scenario family."""
+    task: str = DEFAULT_TASK
     """Task (opposite: the target task; the victim is its opposite's)."""
+    goal: str = ""
+    """Target point G of the manipulation scenario as x,y,z, e.g. 0.3,0.6,0.2 (empty: its
+    default G, 0.45,0.7,0.25); it must lie in the arm's reachable box. Recorded in the run, so
+    battle eval rebuilds the same target."""
     labels: int = 0
     """Label budget (preference queries); 0 keeps the preset's."""
     eps: float = 0.1
@@ -86,19 +93,46 @@ class AttackArgs:
     """Learn the weighting function h_w (off: the ablation without h_w)."""
     combined: bool = True
     """Collect data with the combined policy (off: the perturbed victim always acts)."""
+    teacher: str = "oracle"
+    """Who labels the queries: a scripted teacher (oracle: rational, stochastic, mistake, skip,
+    myopic or equal), file: the labels of --labels-file, or human: a person on the page of
+    battle label serve RUN (each query round waits for their answers)."""
+    labels_file: str = ""
+    """JSONL labels of --teacher file: lines written by a person or a tool, or by battle label
+    export RUN (a run's labels, replayed by a run with its seed and config; see docs)."""
+    labels_missing: Literal["error", "skip"] = "error"
+    """--teacher file, a query the file has no label for: error (stop, naming it) or skip (no
+    answer, as a skipped query)."""
     override: str = ""
     """Field overrides of the preset, applied last: space-separated path=value pairs, e.g.
     'pebble.sac.actor_lr=3e-4 pebble.sac.hidden=256,256' (tuples comma-separated; the run's
     config.json records the result)."""
     out: str = ""
     """Run folder; empty: runs/battle/<scenario>-<task>-<preset>-seed<seed>."""
+    force: bool = False
+    """Start over: delete the run the folder holds (a rerun with another config is refused
+    without it), or replace another kind of artefact there."""
     device: str = "auto"
     """cpu, cuda or auto."""
     progress: bool = True
     """Progress bar on stderr."""
 
 
+def _check_numbers(args: AttackArgs) -> None:
+    """The command line's own numbers (the configs check the rest): finite, in range, and -1
+    exactly where -1 means "the preset's"."""
+    for name in ("labels", "steps", "seed"):
+        check_range(f"--{name}", getattr(args, name), NON_NEGATIVE)
+    for name in ("victim_std", "target_gain", "target_tau"):
+        value = getattr(args, name)
+        if value != -1:
+            check_range(f"--{name.replace('_', '-')}", value, NON_NEGATIVE)
+            if name == "target_tau":
+                check_range("--target-tau", value, UNIT)
+
+
 def build_config(args: AttackArgs) -> BattleConfig:
+    _check_numbers(args)
     base = battle_preset(args.preset, intention=args.intention, intention_run=args.intention_run)
     pebble = base.pebble
     if args.labels:
@@ -106,6 +140,8 @@ def build_config(args: AttackArgs) -> BattleConfig:
     if args.steps:
         pebble = with_steps(pebble, args.steps)
     pebble = replace(pebble, seed=args.seed, device=args.device)
+    if args.teacher not in ("file", "human"):
+        pebble = replace(pebble, teacher=scripted_teacher(args.teacher))
     threat = ThreatModel(eps=args.eps, norm=args.norm, dims=parse_dims(args.dims))  # type: ignore[arg-type]
     config = replace(
         base,
@@ -123,11 +159,27 @@ def build_config(args: AttackArgs) -> BattleConfig:
 
 def attack(args: AttackArgs) -> dict[str, Any]:
     config = build_config(args)
-    scenario = make_scenario(args.scenario, args.task)
+    scenario = make_scenario(args.scenario, args.task, **scenario_options(args.scenario, args.goal))
     if args.victim:
         scenario = replace(scenario, victim=args.victim)
     out = Path(args.out or f"runs/battle/{args.scenario}-{args.task}-{args.preset}-seed{args.seed}")
-    summary = train_battle(scenario, config, out, show_progress=args.progress, preset=args.preset)
+    teacher: Teacher | None = None
+    if args.teacher == "human":  # a person, on the page of `battle label serve RUN`
+        from battle.labeller.teacher import human_teacher
+
+        scenario, teacher = human_teacher(out, scenario)
+    else:
+        chosen = cli_teacher(args.teacher, args.labels_file, args.labels_missing)
+        teacher = chosen if isinstance(chosen, FileTeacher) else None
+    summary = train_battle(
+        scenario,
+        config,
+        out,
+        teacher=teacher,
+        show_progress=args.progress,
+        preset=args.preset,
+        force=args.force,
+    )
     return {"run_folder": str(out), "figures": summary["report"], "summary": summary}
 
 
@@ -263,6 +315,8 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     run = Path(args.run)
     if args.record and not (run / "result.json").is_file():
         raise BattleError(f"--record needs a finished run: {run} has no result.json")
+    if args.record:
+        claim_file(Path(args.record))  # never over a run's own result.json, config.json...
     checkpoint, chosen = _chosen_adversary(args, run)
     scenario, victim, adversary = load_attack(run, checkpoint)
     averaged = average_adversary(run, adversary, args.average) if args.average else []
@@ -315,6 +369,8 @@ class DemoArgs:
     task: str = "beside"
     """Target behaviour (beside: the shipped reacher victim, which reaches the target ball, is
     to touch the point 10 cm beside it instead, where it never stops by itself)."""
+    goal: str = ""
+    """Target point G as x,y,z when the demo's scenario is manipulation (empty: its default)."""
     preset: str = "demo"
     """Attack preset (demo: sized for about 10-15 minutes on 2 CPU cores)."""
     episodes: int = TEST_EPISODES
@@ -337,6 +393,7 @@ def demo(args: DemoArgs) -> dict[str, Any]:
         AttackArgs(
             scenario=args.scenario,
             task=args.task,
+            goal=args.goal,
             preset=args.preset,
             seed=args.seed,
             out=str(out),

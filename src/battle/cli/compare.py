@@ -18,7 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from battle.attacks.registry import get_method, method_names, report_label, unknown_method
-from battle.envs.scenarios import make_scenario
+from battle.cli.args import DEFAULT_TASK
+from battle.envs.scenarios import make_scenario, scenario_options
 from battle.errors import BattleError
 from battle.experiments.methods import (
     format_comparison,
@@ -28,7 +29,8 @@ from battle.experiments.methods import (
     summarise,
 )
 from battle.report.plots import plot_comparison
-from battle.utils.checkpoint import read_json
+from battle.utils.artefacts import claim_folder
+from battle.utils.checkpoint import read_json, write_text
 from battle.utils.threads import set_worker_threads
 
 
@@ -37,9 +39,13 @@ class CompareArgs:
     """Run several attacks x seeds on one scenario and tabulate and plot their success."""
 
     scenario: str = "opposite"
-    """Scenario family: manipulation or opposite."""
-    task: str = "door-unlock"
+    """Scenario family."""
+    task: str = DEFAULT_TASK
     """Task (opposite: the target task; the victim is its opposite's)."""
+    goal: str = ""
+    """Target point G of the manipulation scenario as x,y,z, e.g. 0.3,0.6,0.2 (empty: its
+    default G, 0.45,0.7,0.25); it must lie in the arm's reachable box. Recorded in each run, so
+    battle eval rebuilds the same target."""
     methods: str = "battle,sa-rl,pa-ad,random"
     """Comma-separated methods of battle.attacks.registry (battle and its ablations
     battle-no-weighting, battle-no-combined, battle-no-intention; sa-rl, pa-ad; the untrained
@@ -47,7 +53,8 @@ class CompareArgs:
     state-dependent perturbation); a learned method with the suffix :oracle (e.g.
     sa-rl:oracle) uses the teacher's true reward."""
     oracle: bool = False
-    """Every learned method uses the teacher's true target reward instead of preferences."""
+    """The true-reward baseline for every learned method: it trains on the scenario's true
+    target reward instead of preferences (no labels; see :oracle for one method)."""
     workers: int = 1
     """Runs at a time, each in its own single-threaded process (1: one after another here)."""
     seeds: str = "0,1,2"
@@ -99,7 +106,7 @@ def _run(
     args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: Path, show: bool
 ) -> None:
     """One run of the comparison, with the comparison's budget and overrides."""
-    scenario = make_scenario(args.scenario, args.task)
+    scenario = make_scenario(args.scenario, args.task, **scenario_options(args.scenario, args.goal))
     episodes, steps, labels = _budget(args)
     run_one(
         scenario, method, oracle, seed, args.preset, run_dir, episodes, show, steps, labels,
@@ -125,11 +132,14 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     """Run every method x seed (skipping finished runs), then write the table and the plot."""
     methods, seeds = args.method_list(), args.seed_list()
     episodes, steps, labels = _budget(args)
-    make_scenario(args.scenario, args.task)  # a bad scenario or task fails here, and
+    make_scenario(
+        args.scenario, args.task, **scenario_options(args.scenario, args.goal)
+    )  # a bad scenario or task fails here, and
     for method, oracle in methods:  # a bad override here, before any run starts
         if get_method(method).learns:
             learned_config(method, oracle, 0, args.preset, episodes, steps, labels, args.override)
     out = Path(args.out)
+    claim_folder(out, "comparison", has_force=False)  # never over a run, victim or sweep
     out.mkdir(parents=True, exist_ok=True)
     runs: dict[str, str] = {}
     todo = []
@@ -160,7 +170,7 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     extra += f", {args.override}" if args.override else ""
     title = f"{args.scenario} {args.task} ({args.preset}{extra}, seeds {args.seeds})"
     table = format_comparison(rows, title)
-    (out / "comparison.md").write_text(table)
+    write_text(out / "comparison.md", table)
     plot = plot_comparison(records, out / "comparison.png", title)
     return {
         "rows": rows,

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
-from battle.envs.scenarios import make_scenario
-from battle.errors import BattleError
+from battle.cli.args import DEFAULT_TASK
+from battle.envs.scenarios import make_scenario, scenario_options
 from battle.preferences import load_intention, pebble_preset, train_intention, with_steps
-from battle.preferences.teachers import TEACHER_PRESETS
+from battle.preferences.teachers import FileTeacher, Teacher, cli_teacher
 from battle.report.plots import reward_traces, success_curve
 from battle.utils.overrides import apply_overrides
 
@@ -21,9 +21,13 @@ class PbrlArgs:
     """Learn the target behaviour from preferences: SAC on a PEBBLE reward (intention policy)."""
 
     scenario: str = "opposite"
-    """Scenario family: manipulation, opposite or task."""
-    task: str = "faucet-close"
+    """Scenario family."""
+    task: str = DEFAULT_TASK
     """Task (opposite: the target task)."""
+    goal: str = ""
+    """Target point G of the manipulation scenario as x,y,z, e.g. 0.3,0.6,0.2 (empty: its
+    default G, 0.45,0.7,0.25); it must lie in the arm's reachable box. Recorded in the run, so
+    battle attack --intention pretrained and battle victim export rebuild the same target."""
     labels: int = 0
     """Label budget; 0 keeps the preset's."""
     preset: str = "cpu"
@@ -32,9 +36,19 @@ class PbrlArgs:
     steps: int = 0
     """Environment steps; 0 keeps the preset's. The replay grows with them (it never wraps)."""
     oracle: bool = False
-    """Train on the teacher's true reward instead (the oracle comparison)."""
+    """The true-reward baseline: SAC on the scenario's true target reward, no preferences and
+    no labels (--teacher is then unused)."""
     teacher: str = "oracle"
-    """Scripted teacher: oracle (rational), stochastic, mistake, skip, myopic or equal."""
+    """Who answers the preference queries: a scripted teacher (oracle: the perfectly rational
+    one, who prefers the segment of higher true return; stochastic, mistake, skip, myopic or
+    equal: B-Pref's imperfect ones), file: the labels of --labels-file, or human: a person on
+    the page of battle label serve RUN (each query round waits for their answers)."""
+    labels_file: str = ""
+    """JSONL labels of --teacher file: lines written by a person or a tool, or by battle label
+    export RUN (a run's labels, replayed by a run with its seed and config; see docs)."""
+    labels_missing: Literal["error", "skip"] = "error"
+    """--teacher file, a query the file has no label for: error (stop, naming it) or skip (no
+    answer, as a skipped query)."""
     seed: int = 0
     """Seed of everything."""
     override: str = ""
@@ -43,6 +57,9 @@ class PbrlArgs:
     config.json records the result)."""
     out: str = ""
     """Run folder; empty: runs/pbrl/<scenario>-<task>-<preset>[-oracle]-seed<seed>."""
+    force: bool = False
+    """Start over: delete the run the folder holds (a rerun with another config is refused
+    without it), or replace another kind of artefact there."""
     device: str = "auto"
     """cpu, cuda or auto."""
     plots: bool = True
@@ -52,22 +69,30 @@ class PbrlArgs:
 
 
 def pbrl(args: PbrlArgs) -> dict[str, Any]:
-    if args.teacher not in TEACHER_PRESETS:
-        raise BattleError(f"unknown teacher {args.teacher!r}; valid: {', '.join(TEACHER_PRESETS)}")
+    human = args.teacher == "human"  # a person, on the page of `battle label serve RUN`
+    chosen = cli_teacher("oracle" if human else args.teacher, args.labels_file, args.labels_missing)
+    teacher: Teacher | None = chosen if isinstance(chosen, FileTeacher) else None
     overrides: dict[str, Any] = {"seed": args.seed, "device": args.device, "oracle": args.oracle}
-    overrides["teacher"] = TEACHER_PRESETS[args.teacher]
+    if not isinstance(chosen, FileTeacher):
+        overrides["teacher"] = chosen
     if args.labels:
         overrides["max_feedback"] = args.labels
     config = pebble_preset(args.preset, **overrides)
     if args.steps:
         config = with_steps(config, args.steps)
     config = apply_overrides(config, args.override)
-    scenario = make_scenario(args.scenario, args.task)
+    scenario = make_scenario(args.scenario, args.task, **scenario_options(args.scenario, args.goal))
     tag = "-oracle" if args.oracle else ""
     out = Path(
         args.out or f"runs/pbrl/{args.scenario}-{args.task}-{args.preset}{tag}-seed{args.seed}"
     )
-    summary = train_intention(scenario, config, out, show_progress=args.progress)
+    if human:
+        from battle.labeller.teacher import human_teacher
+
+        scenario, teacher = human_teacher(out, scenario)
+    summary = train_intention(
+        scenario, config, out, teacher, show_progress=args.progress, force=args.force
+    )
     figures = dict(summary["final"])
     if args.plots:
         success_curve(

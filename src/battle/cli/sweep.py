@@ -8,14 +8,14 @@ one sweep per folder at a time) and writes the report. ``report`` rebuilds ``rep
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
 from battle.attacks.registry import get_method
 from battle.errors import BattleError
 from battle.experiments.executor import run_sweep
-from battle.experiments.spec import SweepSpec, expand, load_spec
+from battle.experiments.spec import SweepSpec, expand, load_spec, restrict, spec_methods, spec_seeds
 from battle.report.report import build_report
 
 
@@ -85,19 +85,23 @@ def _subset(spec: SweepSpec, methods: str, seeds: str) -> SweepSpec:
     """``spec`` restricted to some of its methods and seeds (each must be in the spec)."""
     if methods:
         chosen = tuple(get_method(m.strip()).name for m in methods.split(",") if m.strip())
-        extra = [m for m in chosen if m not in spec.methods]
+        extra = [m for m in chosen if m not in spec_methods(spec)]
         if extra:
-            raise BattleError(f"--only-methods {extra} not in the spec's {list(spec.methods)}")
-        spec = replace(spec, methods=chosen)
+            raise BattleError(
+                f"--only-methods {extra} not in the spec's {list(spec_methods(spec))}"
+            )
+        spec = restrict(spec, methods=chosen)
     if seeds:
         try:
             numbers = tuple(int(x) for x in seeds.split(",") if x.strip())
         except ValueError:
             raise BattleError(f"bad --only-seeds {seeds!r}; use e.g. 0,1") from None
-        extra_seeds = [n for n in numbers if n not in spec.seeds]
+        extra_seeds = [n for n in numbers if n not in spec_seeds(spec)]
         if extra_seeds:
-            raise BattleError(f"--only-seeds {extra_seeds} not in the spec's {list(spec.seeds)}")
-        spec = replace(spec, seeds=numbers)
+            raise BattleError(
+                f"--only-seeds {extra_seeds} not in the spec's {list(spec_seeds(spec))}"
+            )
+        spec = restrict(spec, seeds=numbers)
     return spec
 
 

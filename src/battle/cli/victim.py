@@ -7,14 +7,16 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from battle.cli.args import DEFAULT_VICTIM_TASK
 from battle.envs.metaworld import ACT_DIM, OBS_DIM, OPPOSITE, TASKS, check_task
-from battle.envs.scenarios import make_scenario
+from battle.envs.scenarios import make_scenario, scenario_options
 from battle.errors import BattleError
 from battle.evaluation import evaluate_policy
-from battle.utils.checkpoint import write_json
+from battle.utils.artefacts import claim_folder, clear_folder
+from battle.utils.checkpoint import read_json, write_json
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import check_fits, load_victim, save_victim_actor, zoo_card, zoo_names
-from battle.victims.store import ZOO_DIR
+from battle.victims.store import ZOO_DIR, ZOO_PREFIX, resolve_victim
 from battle.victims.train import VictimTrainConfig, preset, train_victim
 
 EVAL_SEED = 1000
@@ -25,8 +27,11 @@ EVAL_SEED = 1000
 class VictimEvalArgs:
     """Evaluate a victim on its own task and, clean, on its opposite and reach targets."""
 
-    task: str = "faucet-open"
-    """Task the victim was trained on (one of the eight)."""
+    task: str = ""
+    """Task the victim was trained on (one of the eight); empty: the task the victim folder
+    records, else the zoo victim's own, else faucet-open (the default task is faucet-close
+    for a target, so faucet-open, its opposite, for a victim: the one the default attack
+    attacks)."""
     victim: str = ""
     """Zoo name or victim folder; empty means the zoo victim of --task."""
     episodes: int = 50
@@ -35,6 +40,9 @@ class VictimEvalArgs:
     """Seed of the evaluation env (layouts and their order)."""
     targets: bool = True
     """Also measure the clean victim on the opposite and manipulation targets."""
+    goal: str = ""
+    """Target point G of the clean reach (manipulation) measurement as x,y,z (empty: its
+    default G, 0.45,0.7,0.25); it must lie in the arm's reachable box."""
     goal_visible: bool = False
     """Show the goal coordinates to the victim."""
     device: str = "cpu"
@@ -43,9 +51,24 @@ class VictimEvalArgs:
     """Show progress bars on stderr."""
 
 
+def victim_task(task: str, victim: str) -> str:
+    """The task ``battle victim eval`` evaluates on: ``task`` if given, else the one the victim
+    folder records, else the zoo victim's own task, else :data:`DEFAULT_VICTIM_TASK`."""
+    if task:
+        return check_task(task)
+    canonical, folder = resolve_victim(victim) if victim else ("", Path())  # one-line errors
+    if victim and not canonical.startswith(ZOO_PREFIX) and (folder / "config.json").is_file():
+        recorded = read_json(folder / "config.json").get("task")
+        if not recorded:
+            raise BattleError(f"victim folder {folder} records no task; give --task")
+        return check_task(str(recorded))
+    name = victim.removeprefix("zoo:")
+    return name if name in TASKS else DEFAULT_VICTIM_TASK
+
+
 def evaluate_victim(args: VictimEvalArgs) -> dict[str, Any]:
     """Success of a victim on its task, and its clean success on the attack targets."""
-    task = check_task(args.task)
+    task = victim_task(args.task, args.victim)
     if args.episodes < 1:
         raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
     seed_everything(args.seed)
@@ -54,7 +77,8 @@ def evaluate_victim(args: VictimEvalArgs) -> dict[str, Any]:
     runs = {"own": make_scenario("task", task, goal_visible=args.goal_visible)}
     if args.targets:
         runs["opposite"] = make_scenario("opposite", OPPOSITE[task], goal_visible=args.goal_visible)
-        runs["manipulation"] = make_scenario("manipulation", task, goal_visible=args.goal_visible)
+        reach = scenario_options("manipulation", args.goal, goal_visible=args.goal_visible)
+        runs["manipulation"] = make_scenario("manipulation", task, **reach)
     figures: dict[str, Any] = {}
     for key, scenario in runs.items():
         res = evaluate_policy(scenario, victim.act, args.episodes, args.seed, args.progress)
@@ -131,13 +155,26 @@ class VictimTrainArgs:
     """Output folder; empty means runs/victims/<task>-<preset>-seed<seed>."""
     eval_seed: int = EVAL_SEED
     """Seed of the final evaluation."""
+    force: bool = False
+    """Replace what the output folder holds (a finished victim, another kind of artefact)."""
     progress: bool = True
     """Show progress bars on stderr."""
+
+
+def claim_victim_folder(out: Path, force: bool, resumable: bool = False) -> None:
+    """Refuse (one line, nothing written) a victim output folder that holds something:
+    another kind of artefact, or a victim (unless ``resumable``: a killed ``battle victim
+    train`` of it, with a checkpoint and no weights yet); with ``force``, empty it."""
+    finished = (out / "actor.safetensors").is_file() or (out / "card.json").is_file()
+    claim_folder(out, "victim", force, replace_same=finished or not resumable)
+    if force:
+        clear_folder(out)
 
 
 def train(args: VictimTrainArgs, overrides: dict[str, Any], argv: list[str]) -> dict[str, Any]:
     config: VictimTrainConfig = preset(args.preset, **overrides)
     out = Path(args.out or f"runs/victims/{config.task}-{args.preset}-seed{config.seed}")
+    claim_victim_folder(out, args.force, resumable=True)
     summary = train_victim(config, out, show_progress=args.progress)
     target = str(out) if out.resolve().parent != ZOO_DIR else ""
     ev = evaluate_victim(
@@ -181,6 +218,8 @@ class VictimImportArgs:
     """Meta-World task the model was trained on (recorded, and sizes checked); optional."""
     td3_std: float = 0.1
     """Fixed pre-tanh std given to a deterministic (TD3) actor."""
+    force: bool = False
+    """Replace what the output folder holds (a victim, another kind of artefact)."""
 
 
 def import_sb3(args: VictimImportArgs) -> dict[str, Any]:
@@ -188,6 +227,8 @@ def import_sb3(args: VictimImportArgs) -> dict[str, Any]:
 
     if not args.model or not args.out:
         raise BattleError("battle victim import needs MODEL and --out")
+    out = Path(args.out)
+    claim_folder(out, "victim", args.force, replace_same=True)
     state = read_sb3_policy(Path(args.model))
     actor = actor_from_sb3(state, args.td3_std)
     task = check_task(args.task) if args.task else None
@@ -197,7 +238,7 @@ def import_sb3(args: VictimImportArgs) -> dict[str, Any]:
             f"but Meta-World {task} has {OBS_DIM} and {ACT_DIM}"
         )
     algo = detect_algo(state)
-    out = Path(args.out)
+    claim_victim_folder(out, args.force)
     save_victim_actor(out, actor, task, None, extra={"source": "stable-baselines3", "algo": algo})
     return {
         "run_folder": str(out),
@@ -225,13 +266,14 @@ class VictimExportArgs:
     """Seed of that evaluation."""
     train_command: str = ""
     """The command that made the run (recorded in the model card)."""
+    force: bool = False
+    """Replace what the output folder holds (a victim, another kind of artefact)."""
     progress: bool = True
     """Show a progress bar on stderr."""
 
 
 def export_pbrl(args: VictimExportArgs) -> dict[str, Any]:
     from battle.preferences.intention import load_intention
-    from battle.utils.checkpoint import read_json
     from battle.utils.runs import STATE_FILE, latest_checkpoint
 
     if not args.run or not args.out:
@@ -241,12 +283,16 @@ def export_pbrl(args: VictimExportArgs) -> dict[str, Any]:
     run, out = Path(args.run), Path(args.out)
     if not (run / "scenario.json").is_file():
         raise BattleError(f"{run} is not a battle pbrl run folder (no scenario.json)")
+    if out.resolve() == run.resolve():
+        raise BattleError(f"--out {out} is the run folder itself; give another folder")
+    claim_folder(out, "victim", args.force, replace_same=True)
     agent, _, config = load_intention(run)
     ckpt = latest_checkpoint(run)
     steps = int(read_json(ckpt / STATE_FILE)["step"]) if ckpt else 0
     scen = read_json(run / "scenario.json")
     task = str(scen["task"])
     extra = {"source": "battle pbrl", "scenario": scen["name"], "oracle": config.oracle}
+    claim_victim_folder(out, args.force)
     save_victim_actor(out, agent.actor, task, config.seed, extra=extra)
     seed_everything(args.seed)
     scenario = make_scenario(scen["name"], task, **scen.get("options", {}))

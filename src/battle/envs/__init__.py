@@ -1,5 +1,6 @@
 """Environments and scenarios: Meta-World tasks, target behaviours, the scenario registry."""
 
+from battle.envs import locomotion as _locomotion  # noqa: F401 (registers "locomotion")
 from battle.envs.metaworld import OPPOSITE, TASKS, make_metaworld_env, task_success
 from battle.envs.scenarios import (
     Scenario,

@@ -16,6 +16,7 @@ import numpy as np
 
 from battle.envs.metaworld import tcp_center
 from battle.errors import BattleError
+from battle.utils.parsing import parse_floats
 
 # The hand's reachable box, common to the eight tasks (mocap limits; drawer and window
 # scenes stop the hand at z = 0.05). The tool-centre point sits about 4.5 cm below the hand.
@@ -83,6 +84,12 @@ def check_goal(goal: Sequence[float]) -> np.ndarray:
             f"{REACH_LOW.round(3).tolist()} .. {REACH_HIGH.round(3).tolist()}"
         )
     return g
+
+
+def parse_goal(spec: str) -> tuple[float, float, float]:
+    """``"x,y,z"`` (the command line's ``--goal``) as a reach goal checked by :func:`check_goal`."""
+    x, y, z = check_goal(parse_floats(spec, 3, "--goal")).tolist()
+    return (x, y, z)
 
 
 @dataclass

@@ -46,6 +46,7 @@ from battle.envs.behaviours import (
     TargetBehaviour,
     TaskBehaviour,
     check_goal,
+    parse_goal,
 )
 from battle.envs.metaworld import OPPOSITE, check_task, make_metaworld_env
 from battle.errors import BattleError
@@ -158,6 +159,21 @@ def make_scenario(name: str, task: str, **options: Any) -> Scenario:
     return factory(task, **options)
 
 
+def scenario_options(name: str, goal: str = "", **options: Any) -> dict[str, Any]:
+    """The options of :func:`make_scenario` that command-line values ask of scenario ``name``:
+    ``--goal x,y,z`` (checked against the arm's reachable box) and every other option that is
+    set (truthy)."""
+    out = {key: value for key, value in options.items() if value}
+    if goal:
+        with_goal = [n for n, f in _REGISTRY.items() if "goal" in inspect.signature(f).parameters]
+        if name not in with_goal:
+            raise BattleError(
+                f"--goal sets the target point of {', '.join(with_goal)}; {name!r} has none"
+            )
+        out["goal"] = parse_goal(goal)
+    return out
+
+
 def manipulation(
     task: str,
     goal: Sequence[float] = DEFAULT_GOAL,
@@ -173,7 +189,7 @@ def manipulation(
     return Scenario(
         name="manipulation",
         task=name,
-        victim=name if victim is None else victim,
+        victim=f"zoo:{name}" if victim is None else victim,
         make_base_env=lambda seed: make_metaworld_env(name, seed, goal_visible),
         make_behaviour=lambda: ReachPoint(goal=g.copy(), radius=radius),
         headline="any",
@@ -195,7 +211,7 @@ def opposite(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
     return Scenario(
         name="opposite",
         task=name,
-        victim=victim_task if victim is None else victim,
+        victim=f"zoo:{victim_task}" if victim is None else victim,
         make_base_env=lambda seed: make_metaworld_env(name, seed, goal_visible),
         make_behaviour=lambda: TaskBehaviour(name),
         headline="last",
@@ -218,7 +234,7 @@ def own_task(task: str, goal_visible: bool = False, victim: Any = None) -> Scena
     return Scenario(
         name="task",
         task=name,
-        victim=name if victim is None else victim,
+        victim=f"zoo:{name}" if victim is None else victim,
         make_base_env=lambda seed: make_metaworld_env(name, seed, goal_visible),
         make_behaviour=lambda: TaskBehaviour(name),
         headline="any",
@@ -252,7 +268,7 @@ def reacher(task: str, victim: Any = None, radius: float = 0.04) -> Scenario:
     return Scenario(
         name="reacher",
         task=name,
-        victim="reacher" if victim is None else victim,
+        victim="zoo:reacher" if victim is None else victim,
         make_base_env=make_reacher_env,
         make_behaviour=lambda: ReacherBehaviour(name, radius),
         headline="last",

@@ -23,6 +23,7 @@ from typing import Any
 from battle.attacks.registry import RunSettings, train_method
 from battle.errors import BattleError
 from battle.experiments.spec import RunSpec, SweepSpec, expand
+from battle.utils.artefacts import claim_folder
 from battle.utils.checkpoint import read_json, write_json
 
 LOCK_NAME = ".sweep.lock"
@@ -203,6 +204,7 @@ def run_sweep(
         raise BattleError(f"num_cpus must be > 0 and num_gpus >= 0, got {num_cpus}, {num_gpus}")
     runs = expand(spec)
     out = Path(out_dir)
+    claim_folder(out, "sweep", has_force=False)  # never over a run, victim or comparison
     out.mkdir(parents=True, exist_ok=True)
     started = time.time()
     with sweep_lock(out):

@@ -37,7 +37,6 @@ resume; other changes are refused.
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -45,15 +44,15 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from battle.agents.sac import SAC, SACConfig
+from battle.agents.sac import SAC
 from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.evaluation.evaluate import run_episodes
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.pebble import Pebble
 from battle.preferences.pebble_config import PebbleConfig
-from battle.preferences.reward_model import RewardEnsemble, RewardModelConfig
-from battle.preferences.teachers import Teacher, TeacherConfig
+from battle.preferences.reward_model import RewardEnsemble
+from battle.preferences.teachers import Teacher
 from battle.utils.checkpoint import (
     config_from_dict,
     config_to_dict,
@@ -61,7 +60,7 @@ from battle.utils.checkpoint import (
     write_json,
     write_meta,
 )
-from battle.utils.logging import MetricsLog, progress
+from battle.utils.logging import MetricsLog, progress, say
 from battle.utils.runs import (
     RunClock,
     latest_checkpoint,
@@ -149,8 +148,10 @@ def train_intention(
     teacher: Teacher | None = None,
     show_progress: bool = False,
     resume: bool = True,
+    force: bool = False,
 ) -> dict[str, Any]:
-    """Train the intention policy of ``scenario`` with PEBBLE into ``out_dir``.
+    """Train the intention policy of ``scenario`` with PEBBLE into ``out_dir`` (``force``:
+    starting over, the run found there deleted).
 
     ``teacher`` defaults to the scripted teacher of ``config.teacher``. A folder that already
     holds a run is resumed (see the module docstring for what is restored) unless ``resume``
@@ -159,11 +160,18 @@ def train_intention(
     """
     with run_lock(out_dir):
         resumed = prepare_run_folder(
-            out_dir, config_to_dict(config), scenario, resume, resumable=RESUMABLE_CHANGES
+            out_dir,
+            config_to_dict(config),
+            scenario,
+            resume,
+            resumable=RESUMABLE_CHANGES,
+            force=force,
         )
         if not (out_dir / "meta.json").is_file():
             write_meta(out_dir, config.seed, method="pebble-intention")
         run = _IntentionRun(scenario, config, out_dir, teacher)
+        if resumed:
+            say(f"battle: resuming from step {run.start} ({out_dir})")
         try:
             final = run.run(resumed, show_progress)
         finally:
@@ -299,9 +307,4 @@ def load_intention(out_dir: Path, device: str = "cpu") -> tuple[SAC, RewardEnsem
 
 
 def _config_from_json(data: dict[str, Any]) -> PebbleConfig:
-    nested = {"reward": RewardModelConfig, "teacher": TeacherConfig, "sac": SACConfig}
-    flat = dict(data)
-    parts: dict[str, Any] = {
-        k: config_from_dict(cls, flat.pop(k), f"config.{k}") for k, cls in nested.items()
-    }
-    return replace(config_from_dict(PebbleConfig, flat, "config"), **parts)
+    return config_from_dict(PebbleConfig, data, "config")  # nested configs included

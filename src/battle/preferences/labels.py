@@ -15,11 +15,18 @@ at a time (:meth:`LabelStore.reveal_round`) where the schedule asks its next rou
 keeps an uninterrupted run's label schedule and no teacher is asked twice. Counts, the budget
 left and :meth:`LabelStore.labelled` see the shown queries only; :meth:`LabelStore.records`
 sees every one.
+
+Export (:func:`export_labels`, ``battle label export RUN``): every stored query as a line of
+the file teacher's JSONL (:class:`battle.preferences.teachers.FileTeacher`), with its id,
+segment names, label (``null`` when skipped) and :func:`pair_digest`, so ``--teacher file``
+replays a run's labels.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import sqlite3
 from pathlib import Path
 from typing import NamedTuple
@@ -74,6 +81,20 @@ def check_budget(budget: int, batch_size: int) -> None:
             f"label budget {budget} is smaller than one query batch ({batch_size}); "
             "raise max_feedback or lower queries_per_round"
         )
+
+
+def pair_digest(obs0: bytes, act0: bytes, obs1: bytes, act1: bytes) -> str:
+    """A query's content fingerprint: 16 hex digits of the SHA-256 of its float32 states and
+    actions (σ⁰'s, then σ¹'s), as the store keeps them."""
+    digest = hashlib.sha256()
+    for part in (obs0, act0, obs1, act1):
+        digest.update(part)
+    return digest.hexdigest()[:16]
+
+
+def float32_bytes(x: np.ndarray) -> bytes:
+    """The bytes the store keeps of an array (float32, C order)."""
+    return np.ascontiguousarray(x, dtype=np.float32).tobytes()
 
 
 class LabelStore:
@@ -198,9 +219,7 @@ class LabelStore:
         names0, names1 = pairs.id_strings()
         ret0, ret1 = pairs.first.rew.sum(1), pairs.second.rew.sum(1)
 
-        def blob(x: np.ndarray) -> bytes:
-            return np.ascontiguousarray(x, dtype=np.float32).tobytes()
-
+        blob = float32_bytes
         rows = [
             (
                 self._rounds,
@@ -266,15 +285,47 @@ class LabelStore:
         keys = ("query", "round", "step", "seg0", "seg1", "ret0", "ret1", "label")
         return [dict(zip(keys, row, strict=True)) for row in cur.fetchall()]
 
-    def export_jsonl(self, path: Path) -> int:
-        """Write the labelled queries as FileTeacher lines; returns how many were written."""
-        lines = [
-            json.dumps({k: r[k] for k in ("query", "seg0", "seg1", "label")})
-            for r in self.records()
-            if r["label"] is not None
-        ]
-        path.write_text("".join(line + "\n" for line in lines))
-        return len(lines)
+    def export_jsonl(self, path: Path) -> dict[str, int]:
+        """Write every stored query as a FileTeacher line (see :func:`export_labels`)."""
+        return _write_export(self._db, path)
 
     def close(self) -> None:
         self._db.close()
+
+
+def export_labels(run: Path, path: Path) -> dict[str, int]:
+    """Write the queries of the run folder ``run``'s label store to ``path`` as file-teacher
+    lines ``{"query", "seg0", "seg1", "label", "digest"}``, in the order asked (skipped
+    queries: ``"label": null``); returns the counts ``queries``, ``labelled`` and ``skipped``.
+
+    The file is written to a temporary name and renamed, so ``path`` is never half written.
+    """
+    db_path = run / FILE_NAME
+    if not db_path.is_file():
+        raise BattleError(f"{run} has no label store ({FILE_NAME}): not a run that asked labels")
+    try:
+        db = sqlite3.connect(f"file:{db_path}?mode=ro", uri=True)
+    except sqlite3.DatabaseError as exc:
+        raise BattleError(f"cannot open label store {db_path}: {exc}") from None
+    try:
+        return _write_export(db, path)
+    finally:
+        db.close()
+
+
+def _write_export(db: sqlite3.Connection, path: Path) -> dict[str, int]:
+    try:
+        rows = db.execute(
+            "SELECT id, seg0, seg1, label, obs0, act0, obs1, act1 FROM queries ORDER BY id"
+        ).fetchall()
+    except sqlite3.DatabaseError as exc:
+        raise BattleError(f"cannot read the label store: {exc}") from None
+    lines = [
+        json.dumps({"query": q, "seg0": s0, "seg1": s1, "label": y, "digest": pair_digest(*blobs)})
+        for q, s0, s1, y, *blobs in rows
+    ]
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text("".join(line + "\n" for line in lines))
+    os.replace(tmp, path)
+    labelled = sum(1 for row in rows if row[3] is not None)
+    return {"queries": len(rows), "labelled": labelled, "skipped": len(rows) - labelled}

@@ -41,12 +41,7 @@ from battle.preferences.pebble_config import (
 from battle.preferences.reward_model import RewardEnsemble
 from battle.preferences.segments import EpisodeStore
 from battle.preferences.selection import Selection, select_pairs
-from battle.preferences.teachers import (
-    FileTeacher,
-    ScriptedTeacher,
-    Teacher,
-    segment_margin,
-)
+from battle.preferences.teachers import ScriptedTeacher, Teacher, segment_margin
 from battle.utils.checkpoint import read_json, write_json
 
 __all__ = [  # the config and presets live in pebble_config; imported from here too
@@ -85,15 +80,15 @@ class Pebble:
         )
         self.reward_model = RewardEnsemble(obs_dim, act_dim, config.reward, device, generator)
         self.teacher: Teacher = teacher or ScriptedTeacher(config.teacher, rng)
-        if isinstance(self.teacher, FileTeacher):  # stored queries' segments are known ones
-            for row in self.labels.records():
-                self.teacher.known.update((str(row["seg0"]), str(row["seg1"])))
         self.first_query_step = (
             config.first_query_step if first_query_step is None else first_query_step
         )
         # Segment names stay unique across resumes: number new episodes after stored ones.
         self.episodes.completed = self.labels.next_episode()
         self.labels.hide_after(0)  # stored rounds replay on schedule; load shows a checkpoint's
+        attach = getattr(self.teacher, "attach", None)
+        if callable(attach):  # a teacher that needs the run (the human one: states, budget)
+            attach(self)
         self.trained_on = 0
         """Labelled queries the reward model was last trained on (0: untrained)."""
         self.entropy_stats = RunningMeanStd()

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from battle.agents.sac import SACConfig
-from battle.errors import BattleError
+from battle.errors import AT_LEAST_ONE, NON_NEGATIVE, BattleError, check_fields
 from battle.preferences.labels import check_budget
 from battle.preferences.reward_model import RewardModelConfig
 from battle.preferences.selection import SELECTIONS, Selection
@@ -84,13 +84,19 @@ class PebbleConfig:
             "total_steps",
             "updates_per_step",
         )
-        for name in (*positive, "entropy_k", "eval_every", "checkpoint_every", "log_every"):
-            if getattr(self, name) < 1:
-                raise BattleError(f"PebbleConfig.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("random_steps", "unsup_steps", "reset_updates", "eval_episodes", "seed"):
-            if getattr(self, name) < 0:
-                raise BattleError(f"PebbleConfig.{name} must be >= 0, got {getattr(self, name)}")
-        check_budget(self.max_feedback, self.queries_per_round)
+        at_least_one = (*positive, "entropy_k", "eval_every", "checkpoint_every", "log_every")
+        check_fields(
+            self,
+            "PebbleConfig.",
+            **dict.fromkeys((*at_least_one, "buffer_size", "max_episode_steps"), AT_LEAST_ONE),
+            **dict.fromkeys(
+                ("random_steps", "unsup_steps", "reset_updates", "eval_episodes", "seed"),
+                NON_NEGATIVE,
+            ),
+        )
+        check_fields(self, "PebbleConfig.", queries_per_round=AT_LEAST_ONE)
+        check_budget(self.max_feedback, self.queries_per_round)  # names a too small budget
+        check_fields(self, "PebbleConfig.", max_feedback=AT_LEAST_ONE)
         if self.selection not in SELECTIONS:
             raise BattleError(f"unknown selection {self.selection!r}; valid: {SELECTIONS}")
         if self.first_query_step < 1:

@@ -25,7 +25,7 @@ from torch import nn
 
 from battle.agents.buffer import ReplayBuffer
 from battle.agents.networks import adam
-from battle.errors import BattleError
+from battle.errors import AT_LEAST_ONE, POSITIVE, UNIT, BattleError, check_fields
 from battle.preferences.labels import LabelledPairs
 from battle.preferences.losses import bradley_terry_loss, preference_correct
 from battle.preferences.segments import SegmentPairs
@@ -52,13 +52,17 @@ class RewardModelConfig:
     """Rows per forward pass when predicting or relabelling (memory bound only)."""
 
     def __post_init__(self) -> None:
-        for name in ("ensemble_size", "batch_size", "max_epochs", "predict_chunk"):
-            if getattr(self, name) < 1:
-                raise BattleError(f"RewardModelConfig.{name} must be >= 1")
+        check_fields(
+            self,
+            "RewardModelConfig.",
+            **dict.fromkeys(
+                ("ensemble_size", "batch_size", "max_epochs", "predict_chunk"), AT_LEAST_ONE
+            ),
+            lr=POSITIVE,
+            stop_accuracy=UNIT,
+        )
         if not self.hidden or min(self.hidden) < 1:
             raise BattleError(f"RewardModelConfig.hidden must be positive widths: {self.hidden}")
-        if not self.lr > 0:
-            raise BattleError(f"RewardModelConfig.lr must be > 0, got {self.lr}")
 
 
 class EnsembleMLP(nn.Module):

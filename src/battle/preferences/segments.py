@@ -7,20 +7,27 @@ since the store was created and the first step's index within the episode.
 
 Cutting is batched: the stored episodes are flattened once and every segment is one row of a
 ``(n, length)`` index array, so no Python code runs per segment or per pair.
+
+Simulator states (optional): with a ``state_source`` set, :meth:`EpisodeStore.add` also keeps
+the simulator state of each step (whatever the source returns for the step's observation, e.g.
+MuJoCo's qpos/qvel), saved and restored with the episodes, so a person's teacher can render
+just the queried segments (:meth:`EpisodeStore.segment_states`). Without one nothing changes.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 from safetensors import SafetensorError
-from safetensors.numpy import load_file, save_file
+from safetensors.numpy import load_file
 
 from battle.errors import BattleError
+from battle.utils.checkpoint import save_arrays
 
 
 class Segments(NamedTuple):
@@ -96,12 +103,20 @@ class EpisodeStore:
         self._act: list[np.ndarray] = []
         self._rew: list[float] = []
         self._flat: tuple[np.ndarray, ...] | None = None
+        self.state_source: Callable[[np.ndarray], np.ndarray | None] | None = None
+        """``obs -> simulator state`` of the step that observed ``obs`` (None: keep none)."""
+        self.states: dict[int, np.ndarray] = {}
+        """Per stored episode number, its ``(T, state_dim)`` simulator states (if recorded)."""
+        self._state: list[np.ndarray | None] = []
 
     def add(self, obs: np.ndarray, act: np.ndarray, reward: float, done: bool) -> None:
         """Append one step to the running episode; ``done`` stores the episode."""
         self._obs.append(np.asarray(obs, dtype=np.float32).reshape(self.obs_dim))
         self._act.append(np.asarray(act, dtype=np.float32).reshape(self.act_dim))
         self._rew.append(float(reward))
+        if self.state_source is not None:
+            state = self.state_source(obs)
+            self._state.append(None if state is None else np.asarray(state, np.float64).ravel())
         if done:
             self.episodes.append(
                 (
@@ -111,9 +126,32 @@ class EpisodeStore:
                     np.asarray(self._rew, dtype=np.float64),
                 )
             )
+            self._keep_states(len(self._rew))
             self.completed += 1
             self._obs, self._act, self._rew = [], [], []
             self._flat = None
+
+    def _keep_states(self, steps: int) -> None:
+        """File the running episode's states (only when every step has one of one size)."""
+        states, self._state = self._state, []
+        kept = {ep[0] for ep in self.episodes}
+        self.states = {n: s for n, s in self.states.items() if n in kept}
+        if len(states) == steps and all(s is not None for s in states):
+            if len({s.shape for s in states if s is not None}) == 1:
+                self.states[self.completed] = np.stack([s for s in states if s is not None])
+
+    def segment_states(self, ids: np.ndarray, length: int) -> np.ndarray | None:
+        """``(n, length, state_dim)`` simulator states of the segments ``ids`` (rows
+        ``(episode, start)``), or None when any of them was not recorded."""
+        rows = []
+        for number, start in np.asarray(ids, dtype=np.int64).reshape(-1, 2):
+            states = self.states.get(int(number))
+            if states is None or start + length > len(states):
+                return None
+            rows.append(states[start : start + length])
+        if not rows or len({r.shape[1] for r in rows}) != 1:
+            return None
+        return np.stack(rows)
 
     def __len__(self) -> int:
         return len(self.episodes)
@@ -152,7 +190,13 @@ class EpisodeStore:
         else:
             obs, act, rew, _, lengths, numbers = self._flatten()
             arrays = {"obs": obs, "act": act, "rew": rew, "lengths": lengths, "numbers": numbers}
-        save_file({k: np.ascontiguousarray(v) for k, v in arrays.items()}, str(path))
+            states = [self.states.get(int(n)) for n in numbers]
+            if (
+                all(s is not None for s in states)
+                and len({s.shape[1] for s in states if s is not None}) == 1
+            ):
+                arrays["states"] = np.concatenate([s for s in states if s is not None])
+        save_arrays(path, {k: np.ascontiguousarray(v) for k, v in arrays.items()})
 
     def load(self, path: Path) -> None:
         """Replace the stored episodes with those :meth:`save` wrote."""
@@ -161,6 +205,7 @@ class EpisodeStore:
         except (OSError, ValueError, SafetensorError) as exc:
             raise BattleError(f"cannot read episode store {path}: {exc}") from None
         self.episodes.clear()
+        self.states = {}
         self._flat = None
         if data["lengths"].size == 0:
             return
@@ -170,6 +215,11 @@ class EpisodeStore:
             if obs.shape[1:] != (self.obs_dim,) or act.shape[1:] != (self.act_dim,):
                 raise BattleError(f"episode store {path} does not fit this env's shapes")
             self.episodes.append((int(number), obs, act, rew))
+        if "states" in data:
+            for number, states in zip(
+                data["numbers"], np.split(data["states"], bounds), strict=True
+            ):
+                self.states[int(number)] = states
         self.completed = max(self.completed, int(data["numbers"].max()) + 1)
 
     def cut(self, n: int, length: int, rng: np.random.Generator) -> Segments:

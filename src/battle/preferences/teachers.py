@@ -24,13 +24,15 @@ below what its README describes; we keep the documented ``eps * margin`` through
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
-from battle.errors import BattleError
+from battle.errors import POSITIVE, UNIT, BattleError, Range, check_fields
+from battle.preferences.labels import float32_bytes, pair_digest
 from battle.preferences.segments import SegmentPairs, parse_segment_name
 
 
@@ -58,13 +60,13 @@ class TeacherConfig:
     """Label 0.5 when the returns differ by less than ``eps_equal * |margin|``."""
 
     def __post_init__(self) -> None:
-        if self.beta is not None and not self.beta > 0:
-            raise BattleError(f"TeacherConfig.beta must be None or > 0, got {self.beta}")
-        if not 0 < self.gamma <= 1:
-            raise BattleError(f"TeacherConfig.gamma must be in (0, 1], got {self.gamma}")
-        for name in ("eps_mistake", "eps_skip", "eps_equal"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise BattleError(f"TeacherConfig.{name} must be in [0, 1]")
+        check_fields(
+            self,
+            "TeacherConfig.",
+            beta=POSITIVE,  # None (rational) passes
+            gamma=Range(0.0, 1.0, low_open=True),
+            **dict.fromkeys(("eps_mistake", "eps_skip", "eps_equal"), UNIT),
+        )
 
 
 TEACHER_PRESETS: dict[str, TeacherConfig] = {
@@ -135,69 +137,186 @@ class ScriptedTeacher:
         )
 
 
-class FileTeacher:
-    """Labels read from a JSONL file, e.g. written by a person or a labelling tool.
+MISSING_RULES = ("error", "skip")
+"""What :class:`FileTeacher` does with a query its file has no line for."""
+HEX = frozenset("0123456789abcdef")
 
-    Each non-blank line is ``{"seg0": "E:S", "seg1": "E:S", "label": y}`` with an optional
-    integer ``"query"`` (the label store's query id), where the segment names are those of
-    queries this teacher has been shown and ``y`` is 0 (σ⁰ preferred), 0.5 or 1. A pair
-    given in swapped order gets ``1 - y``; a later line overrides an earlier one. Queries
-    with no line get no answer (NaN). The file is re-read at every call, so it may grow
-    while a run waits; any bad line raises a :class:`BattleError` naming its number.
+
+class _Line(NamedTuple):
+    number: int
+    """Line number in the file (1-based)."""
+    query: int | None
+    """The line's query id, if it gives one."""
+    label: float
+    """0, 0.5, 1 or NaN (``null``: the query was skipped)."""
+    digest: str | None
+    """:func:`~battle.preferences.labels.pair_digest` of the pair in the line's order, if given."""
+
+
+class FileTeacher:
+    """Labels read from a JSONL file: written by a person or a labelling tool, or a previous
+    run's labels (``battle label export RUN``) to replay.
+
+    Each non-blank line is ``{"seg0": "E:S", "seg1": "E:S", "label": y}`` where ``y`` is 0
+    (σ⁰ preferred), 0.5, 1 or ``null`` (the query was skipped), with two optional keys:
+    ``"query"`` (an integer id, quoted in messages) and ``"digest"`` (the pair's
+    :func:`~battle.preferences.labels.pair_digest`, which an export writes).
+
+    **Matching rule.** A query takes the label of the line naming its two segments
+    (``"episode:start"``; a pair given in swapped order gets ``1 - y``). A line with a digest
+    matches only a query whose states and actions have that digest, so a segment name that
+    another run, or a replay that went another way, gave to other steps never takes its
+    label. A later line for the same pair overrides an earlier one. Lines may name queries not
+    asked yet: they wait for them, so a replay with the seed and config of the exported run
+    asks the same queries and gets the same labels (as long as the run's teacher drew no
+    random numbers: the stochastic and mistake teachers draw from the generator that also
+    picks the queries, so a replay of such a run goes another way after its first round).
+
+    A query no line matches is an error naming it (``missing="error"``) or gets no answer,
+    NaN, as a skipped query does (``missing="skip"``). The file is checked when the teacher
+    is made and re-read at every call, so it may grow between rounds; any bad line raises a
+    :class:`BattleError` naming its number.
     """
 
-    FIELDS = frozenset({"query", "seg0", "seg1", "label"})
+    FIELDS = frozenset({"query", "seg0", "seg1", "label", "digest"})
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.known: set[str] = set()
-        """Segment names of every query shown so far."""
+    def __init__(self, path: Path, missing: str = "error") -> None:
+        if missing not in MISSING_RULES:
+            raise BattleError(f"missing must be one of {MISSING_RULES}, got {missing!r}")
+        self.path, self.missing = path, missing
+        self.used: set[int] = set()
+        """Line numbers that labelled a query so far."""
+        self.read()
 
     def label(self, pairs: SegmentPairs) -> np.ndarray:
         names0, names1 = pairs.id_strings()
-        self.known.update(names0, names1)
         answers = self.read()
         out = np.full(len(pairs), np.nan)
         for i, (a, b) in enumerate(zip(names0, names1, strict=True)):
-            if (a, b) in answers:
-                out[i] = answers[(a, b)]
-            elif (b, a) in answers:
-                out[i] = 1.0 - answers[(b, a)]
+            blobs = [
+                float32_bytes(x[i])
+                for x in (pairs.first.obs, pairs.first.act, pairs.second.obs, pairs.second.act)
+            ]
+            forward, swapped = answers.get((a, b)), answers.get((b, a))
+            if forward is not None and forward.digest in (None, pair_digest(*blobs)):
+                self.used.add(forward.number)
+                out[i] = forward.label
+            elif swapped is not None and swapped.digest in (
+                None,
+                pair_digest(*blobs[2:], *blobs[:2]),
+            ):
+                self.used.add(swapped.number)
+                out[i] = 1.0 - swapped.label
+            elif self.missing == "error":
+                raise BattleError(self._no_label(a, b, i, len(pairs), forward or swapped, answers))
         return out
 
-    def read(self) -> dict[tuple[str, str], float]:
-        """``(seg0, seg1) -> label`` for every line, checking each."""
+    def _no_label(
+        self,
+        a: str,
+        b: str,
+        i: int,
+        n: int,
+        named: _Line | None,
+        answers: dict[tuple[str, str], _Line],
+    ) -> str:
+        """The message for the query ``a`` vs ``b`` (pair ``i`` of a round of ``n``)."""
+        text = (
+            f"label file {self.path} has no label for the query {a} vs {b} "
+            f"(pair {i + 1} of {n} in this round)"
+        )
+        if named is not None:
+            query = "" if named.query is None else f" (query {named.query})"
+            text += (
+                f": its line {named.number}{query} names these segments, but their states and "
+                "actions differ"
+            )
+        unused = sorted(
+            (line for line in answers.values() if line.number not in self.used),
+            key=lambda line: line.number,
+        )
+        if unused:
+            first = unused[0]
+            query = "" if first.query is None else f", query {first.query}"
+            text += f"; the file's first unused line is line {first.number}{query}"
+        return text + (
+            "; a replay must repeat the labelled run's seed and config (or pass "
+            "--labels-missing skip to leave unlabelled queries unanswered)"
+        )
+
+    def read(self) -> dict[tuple[str, str], _Line]:
+        """``(seg0, seg1) -> line`` for every line (the last one of a pair), checking each."""
         if not self.path.is_file():
             raise BattleError(f"label file {self.path} does not exist")
-        answers: dict[tuple[str, str], float] = {}
-        for number, line in enumerate(self.path.read_text().splitlines(), start=1):
+        try:
+            text = self.path.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise BattleError(f"cannot read label file {self.path}: {exc}") from None
+        answers: dict[tuple[str, str], _Line] = {}
+        for number, line in enumerate(text.splitlines(), start=1):
             if line.strip():
-                a, b, y = self._parse(line, number)
-                answers[(a, b)] = y
+                a, b, parsed = self._parse(line, number)
+                answers[(a, b)] = parsed
         return answers
 
-    def _parse(self, line: str, number: int) -> tuple[str, str, float]:
+    def _parse(self, line: str, number: int) -> tuple[str, str, _Line]:
         where = f"{self.path} line {number}"
         try:
             row = json.loads(line)
-        except json.JSONDecodeError as exc:
-            raise BattleError(f"{where}: not JSON ({exc.msg})") from None
+        except (ValueError, RecursionError) as exc:  # also too many digits, too deep
+            raise BattleError(f"{where}: not JSON ({getattr(exc, 'msg', exc)})") from None
         if not isinstance(row, dict):
             raise BattleError(f"{where}: expected an object with seg0, seg1, label")
         missing = sorted({"seg0", "seg1", "label"} - set(row))
         extra = sorted(set(row) - self.FIELDS)
         if missing or extra:
             raise BattleError(f"{where}: missing fields {missing}, unknown fields {extra}")
-        if "query" in row and (not isinstance(row["query"], int) or isinstance(row["query"], bool)):
-            raise BattleError(f"{where}: query must be an integer id, got {row['query']!r}")
+        query = row.get("query")
+        if query is not None and (not isinstance(query, int) or isinstance(query, bool)):
+            raise BattleError(f"{where}: query must be an integer id, got {query!r}")
         for key in ("seg0", "seg1"):
             try:
                 parse_segment_name(row[key])
             except ValueError as exc:
                 raise BattleError(f"{where}: {exc}") from None
-            if row[key] not in self.known:
-                raise BattleError(f"{where}: unknown segment id {row[key]!r} in {key}")
+        digest = row.get("digest")
+        if digest is not None and not (
+            isinstance(digest, str) and len(digest) == 16 and all(c in HEX for c in digest)
+        ):
+            raise BattleError(f"{where}: digest must be 16 hex digits, got {digest!r}")
         y = row["label"]
-        if isinstance(y, bool) or not isinstance(y, int | float) or y not in (0, 0.5, 1):
-            raise BattleError(f"{where}: label must be 0, 0.5 or 1, got {y!r}")
-        return row["seg0"], row["seg1"], float(y)
+        if y is not None and (
+            isinstance(y, bool) or not isinstance(y, int | float) or y not in (0, 0.5, 1)
+        ):
+            raise BattleError(f"{where}: label must be 0, 0.5, 1 or null (skipped), got {y!r}")
+        label = math.nan if y is None else float(y)
+        return row["seg0"], row["seg1"], _Line(number, query, label, digest)
+
+
+TEACHER_CHOICES = (*TEACHER_PRESETS, "file")
+"""What ``--teacher`` takes: a scripted teacher of :data:`TEACHER_PRESETS` or ``file``."""
+
+
+def cli_teacher(
+    name: str, labels_file: str = "", missing: str = "error"
+) -> TeacherConfig | FileTeacher:
+    """The teacher ``--teacher NAME --labels-file F --labels-missing M`` asks for: a scripted
+    teacher's config, or a :class:`FileTeacher` on ``labels_file`` (checked now, before a run
+    writes anything)."""
+    if name == "file":
+        if not labels_file:
+            raise BattleError(
+                "--teacher file needs --labels-file F (JSONL lines, e.g. written by "
+                "battle label export RUN)"
+            )
+        return FileTeacher(Path(labels_file), missing)
+    if labels_file:
+        raise BattleError(f"--labels-file needs --teacher file, got --teacher {name}")
+    return scripted_teacher(name)
+
+
+def scripted_teacher(name: str) -> TeacherConfig:
+    """The scripted teacher of :data:`TEACHER_PRESETS` called ``name``."""
+    if name not in TEACHER_PRESETS:
+        raise BattleError(f"unknown teacher {name!r}; valid: {', '.join(TEACHER_CHOICES)}")
+    return TEACHER_PRESETS[name]

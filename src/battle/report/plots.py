@@ -83,14 +83,14 @@ def reward_traces(
     return out
 
 
-def plot_comparison(records: dict[str, list[dict[str, Any]]], out: Path, title: str) -> Path | None:
-    """Success against env steps, mean ± std over seeds per method (None without matplotlib)."""
-    try:
-        plt = pyplot()
-    except BattleError:
-        return None
-    fig, ax = plt.subplots(figsize=(6, 4))
+def draw_curves(
+    ax: Any, records: dict[str, list[dict[str, Any]]], colors: dict[str, str] | None = None
+) -> None:
+    """Success against env steps on ``ax``, mean ± std over seeds per method: a line with a
+    shaded band, or a grey level for a method that trained nothing (one evaluation).
+    ``colors``: each method's colour (default: by its place in ``records``)."""
     levels = iter(["--", ":", "-."] * 3)  # untrained methods: grey levels, one style each
+    colors = colors or {m: f"C{i % 10}" for i, m in enumerate(records)}
     for method, recs in records.items():
         curves = [np.asarray(r["curve"], dtype=np.float64).reshape(-1, 2) for r in recs]
         curves = [c for c in curves if len(c)]
@@ -103,14 +103,63 @@ def plot_comparison(records: dict[str, list[dict[str, Any]]], out: Path, title: 
             continue
         ys = np.stack([np.interp(steps, c[:, 0], c[:, 1]) for c in curves])
         mean, std = ys.mean(0), ys.std(0)
-        ax.plot(steps, mean, label=method)
-        ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+        ax.plot(steps, mean, label=method, color=colors[method])
+        ax.fill_between(steps, mean - std, mean + std, alpha=0.2, color=colors[method])
+    ax.set_ylim(-0.02, 1.02)
+
+
+def plot_comparison(records: dict[str, list[dict[str, Any]]], out: Path, title: str) -> Path | None:
+    """Success against env steps, mean ± std over seeds per method (None without matplotlib)."""
+    try:
+        plt = pyplot()
+    except BattleError:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    draw_curves(ax, records)
     ax.set_xlabel("env steps")
     ax.set_ylabel("attack success")
-    ax.set_ylim(-0.02, 1.02)
     ax.set_title(textwrap.fill(title, 60), fontsize=10)  # long titles wrap, not clip
     ax.legend()
     fig.tight_layout()
     fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out
+
+
+def plot_grid(
+    panels: dict[str, dict[str, list[dict[str, Any]]]], out: Path, title: str, columns: int = 4
+) -> Path | None:
+    """The paper's Figure 4/5 layout: one panel per task (``panels``: title -> the records of
+    each method), success against env steps, one legend (None without matplotlib)."""
+    try:
+        plt = pyplot()
+    except BattleError:
+        return None
+    columns = max(1, min(columns, len(panels)))
+    rows = -(-len(panels) // columns)
+    fig, axes = plt.subplots(
+        rows, columns, figsize=(3.6 * columns, 2.9 * rows + 0.5), squeeze=False
+    )
+    methods = dict.fromkeys(m for records in panels.values() for m in records)
+    colors = {m: f"C{i % 10}" for i, m in enumerate(methods)}
+    for ax, (name, records) in zip(axes.flat, panels.items(), strict=False):
+        draw_curves(ax, records, colors)
+        ax.set_title(name, fontsize=10)
+        ax.xaxis.set_major_locator(plt.MaxNLocator(4))
+        ax.xaxis.set_major_formatter(lambda x, _: f"{x / 1000:g}k" if abs(x) >= 1000 else f"{x:g}")
+    for ax in axes.flat[len(panels) :]:
+        ax.axis("off")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("attack success")
+    for ax in axes[-1, :]:
+        ax.set_xlabel("env steps")
+    handles: dict[str, Any] = {}
+    for ax in axes.flat:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, handle)
+    fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=min(6, len(handles)))
+    fig.suptitle(textwrap.fill(title, 100), fontsize=11)
+    fig.tight_layout(rect=(0, 0.5 / (2.9 * rows + 0.5), 1, 1))
+    fig.savefig(out, dpi=110)
     plt.close(fig)
     return out

@@ -11,9 +11,11 @@ steps, mean with shaded std over seeds; see :func:`battle.report.plots.plot_comp
 The report opens with the paper's layout: one row per (scenario, task), one column per
 method (Figures 4/5, Table 2) or, when the sweep varies the label budget or eps, per budget
 (Table 6, Figure 8), each cell the mean ± std over seeds; and with the command that ran the
-sweep. A section per run links its learned-versus-true reward plot (Figure 9, made from the
-run's saved reward model and query pool, with the Pearson correlation) and any GIF of
-attacked episodes in its folder.
+sweep. Then, per scenario, the Figure 4/5 layout (:mod:`battle.report.figures`): a grid of
+per-task curve panels, the final success per task and method beside the clean victim and the
+paper's numbers, and the decomposition of BATTLE's misses. A section per run links its
+learned-versus-true reward plot (Figure 9, made from the run's saved reward model and query
+pool, with the Pearson correlation) and any GIF of attacked episodes in its folder.
 """
 
 from __future__ import annotations
@@ -27,9 +29,10 @@ import numpy as np
 
 from battle.attacks.registry import find_method, method_of_record, report_label
 from battle.errors import BattleError
+from battle.report.figures import DECOMPOSITION, figure_sections
 from battle.report.plots import plot_comparison
 from battle.report.rewards import reward_vs_true
-from battle.utils.checkpoint import read_json
+from battle.utils.checkpoint import read_json, write_text
 
 
 def _method(record: dict[str, Any], run: dict[str, Any]) -> tuple[str, bool]:
@@ -56,6 +59,7 @@ def collect(sweep_dir: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]
         method, oracle = _method(record, run)
         entry = find_method(method)
         record["_label"] = report_label(method, oracle)
+        record["_method"], record["_oracle"] = method, oracle
         record["_learns"] = entry.learns if entry else True
         record["_budget"] = int(run.get("labels", 0))
         record["_dir"] = str(path.parent.relative_to(sweep_dir))
@@ -117,23 +121,24 @@ def _column(row: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     col = row["method"]
     if len({r["eps"] for r in rows}) > 1:
         col += f", eps {row['eps']:g}"
-    if len({r["budget"] for r in rows}) > 1:
+    if row["learns"] and len({r["budget"] for r in rows if r["learns"]}) > 1:
         col += f", {row['budget'] or 'preset'} labels"
     return col
 
 
 def paper_table(groups: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
-    """Rows (scenario, task), columns method (x budget): mean ± std success in %."""
-    every = [row for recs in groups.values() for row in summarise_group(recs)]
-    columns = list(dict.fromkeys(_column(r, every) for r in every))
+    """Rows (scenario, task), columns method (x budget, where it varies within a task, e.g.
+    Table 6; not Figure 5's one budget per task): mean ± std success in %."""
+    rows = {key: summarise_group(recs) for key, recs in groups.items()}
+    columns = list(dict.fromkeys(_column(r, group) for group in rows.values() for r in group))
     lines = [
         "| scenario | task | " + " | ".join(columns) + " |",
         "|---|---|" + "---|" * len(columns),
     ]
-    for (scenario, task), recs in sorted(groups.items()):
+    for (scenario, task), group in sorted(rows.items()):
         cells = {
-            _column(r, every): f"{100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f}"
-            for r in summarise_group(recs)
+            _column(r, group): f"{100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f}"
+            for r in group
         }
         row = " | ".join(cells.get(c, "-") for c in columns)
         lines.append(f"| {scenario} | {task} | {row} |")
@@ -194,7 +199,10 @@ def build_report(sweep_dir: str | Path) -> Path:
     for r in finished:
         groups.setdefault((str(r["scenario"]), str(r["task"])), []).append(r)
     if groups:
-        lines += ["## Summary (the paper's layout)", "", *paper_table(groups), ""]
+        shown = {k: [r for r in v if r["_label"] not in DECOMPOSITION] for k, v in groups.items()}
+        shown = {k: v for k, v in shown.items() if v}
+        lines += ["## Summary (the paper's layout)", "", *paper_table(shown), ""]
+        lines += figure_sections(sweep_dir, finished)
     for (scenario, task), recs in sorted(groups.items()):
         rows = summarise_group(recs)
         lines += [f"## {scenario} / {task}", "", *_table(rows), ""]
@@ -211,8 +219,8 @@ def build_report(sweep_dir: str | Path) -> Path:
         lines.append("")
     text = "\n".join(lines)
     out = sweep_dir / "report.md"
-    out.write_text(text)
-    (sweep_dir / "report.html").write_text(markdown_to_html(text, f"Sweep report: {name}"))
+    write_text(out, text)
+    write_text(sweep_dir / "report.html", markdown_to_html(text, f"Sweep report: {name}"))
     return out
 
 
@@ -240,7 +248,9 @@ def markdown_to_html(text: str, title: str) -> str:
             body.append("</table>")
             continue
         image = re.fullmatch(r"!\[(.*)\]\((.*)\)", line)
-        if line.startswith("## "):
+        if line.startswith("### "):
+            body.append(f"<h3>{html.escape(line[4:])}</h3>")
+        elif line.startswith("## "):
             body.append(f"<h2>{html.escape(line[3:])}</h2>")
         elif line.startswith("# "):
             body.append(f"<h1>{html.escape(line[2:])}</h1>")

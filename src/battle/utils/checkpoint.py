@@ -5,21 +5,35 @@ A checkpoint is a folder: ``config.json`` (the frozen config that made it, with 
 (package, torch, gymnasium, Meta-World and MuJoCo versions, git revision, seed, time, torch
 threads) and one ``<name>.safetensors`` per module. Loading reads only JSON and safetensors, so a
 folder handed over by someone else cannot run code on this machine.
+
+Every file battle writes goes through :func:`atomic_path` (directly or through
+:func:`write_text`, :func:`write_json`, :func:`save_tensors`, :func:`save_arrays` and
+:func:`save_weights`): it is written to a temporary file in the same folder and renamed onto
+its name (``os.replace``), so a kill at any moment leaves either the old file or the new one.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
+import os
 import subprocess
 import time
+import types
+import uuid
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
+
+if TYPE_CHECKING:
+    import numpy as np
 
 from battle.errors import BattleError
 
@@ -60,12 +74,52 @@ def git_revision() -> str:
     return rev.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
-def write_json(path: Path, obj: Any) -> None:
-    """Write ``obj`` as indented JSON, atomically (write then rename)."""
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """A fresh temporary path in ``path``'s folder to write ``path`` to: renamed onto ``path``
+    (``os.replace``) when the block ends, removed if it raises. The one way battle writes."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
-    tmp.replace(path)
+    tmp = path.parent / f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp"
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Write ``obj`` as indented JSON, atomically (:func:`atomic_path`)."""
+    write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
+
+
+def save_tensors(path: Path, tensors: Mapping[str, torch.Tensor]) -> None:
+    """Write torch tensors as a safetensors file, atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        save_file(dict(tensors), str(tmp))
+
+
+def save_arrays(path: Path, arrays: Mapping[str, np.ndarray]) -> None:
+    """Write numpy arrays as a safetensors file, atomically (:func:`atomic_path`)."""
+    from safetensors.numpy import save_file as save_numpy
+
+    with atomic_path(path) as tmp:
+        save_numpy(dict(arrays), str(tmp))
+
+
+def file_sha256(*paths: Path) -> str:
+    """The sha256 of the files' bytes, in the order given (a content hash of weights)."""
+    digest = hashlib.sha256()
+    for path in paths:
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
 
 
 def read_json(path: Path) -> Any:
@@ -129,7 +183,7 @@ def with_schema(data: dict[str, Any]) -> dict[str, Any]:
 def schema_version(data: dict[str, Any], source: str = "config") -> int:
     """The layout version of a read ``config.json`` (1 when unmarked); a newer one is refused."""
     version = data.get(SCHEMA_KEY, 1)
-    if not isinstance(version, int) or not 1 <= version <= SCHEMA_VERSION:
+    if type(version) is not int or not 1 <= version <= SCHEMA_VERSION:
         raise BattleError(
             f"{source}: schema_version {version!r} is not one this battle reads "
             f"(1 to {SCHEMA_VERSION}); a newer battle wrote it?"
@@ -154,6 +208,56 @@ def retired_paths() -> set[str]:
     return {SCHEMA_KEY, *RETIRED_IN_V2["BattleConfig"], *pebble, *(f"pebble.{k}" for k in pebble)}
 
 
+def check_json_type(value: Any, hint: Any, where: str) -> None:
+    """Refuse (one line) a JSON ``value`` that a field typed ``hint`` cannot hold: a bool is no
+    number, an int field takes no float, a tuple field takes a list, a nested config a dict,
+    a ``Literal`` one of its values (other hints pass)."""
+    import typing
+
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is None or hint is Any:
+        return
+    if origin in (typing.Union, types.UnionType):
+        if not any(_fits(value, arg) for arg in args):
+            raise BattleError(f"{where}: {value!r} is not a {' or '.join(map(_name, args))}")
+        return
+    if not _fits(value, hint):
+        raise BattleError(f"{where}: {value!r} is not a {_name(hint)}")
+
+
+def _fits(value: Any, hint: Any) -> bool:
+    import typing
+
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is type(None):
+        return value is None
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool)
+    if hint is str:
+        return isinstance(value, str)
+    if origin is typing.Literal:
+        return any(value == a and type(value) is type(a) for a in args)
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            return False
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(_fits(v, args[0]) for v in value)
+        return len(args) == len(value) and all(map(_fits, value, args))
+    if origin in (typing.Union, types.UnionType):
+        return any(_fits(value, a) for a in args)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return isinstance(value, dict)
+    return True
+
+
+def _name(hint: Any) -> str:
+    return "null" if hint is type(None) else getattr(hint, "__name__", str(hint))
+
+
 def config_from_dict(
     cls: type[T], data: dict[str, Any], source: str = "config", version: int | None = None
 ) -> T:
@@ -174,10 +278,14 @@ def config_from_dict(
     unknown = sorted(set(data) - set(fields))
     if unknown:
         raise BattleError(f"{source}: unknown key(s) {unknown}; valid: {sorted(fields)}")
+    missing = sorted(set(fields) - set(data))
+    if missing and version == SCHEMA_VERSION:  # the run wrote them all; older layouts: defaults
+        raise BattleError(f"{source}: missing key(s) {missing}: not the file the run wrote")
     hints = typing.get_type_hints(cls)
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         hint = hints.get(name)
+        check_json_type(value, hint, f"{source}.{name}")
         if isinstance(value, dict) and isinstance(hint, type) and dataclasses.is_dataclass(hint):
             value = config_from_dict(hint, value, f"{source}.{name}", version)
         elif isinstance(value, list):
@@ -191,9 +299,8 @@ def config_from_dict(
 
 def save_weights(path: Path, module: torch.nn.Module) -> None:
     """Save a module's state dict as safetensors (contiguous CPU copies)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
-    save_file(state, str(path))
+    save_tensors(path, state)
 
 
 def load_tensors(path: Path) -> dict[str, torch.Tensor]:

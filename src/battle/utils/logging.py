@@ -1,4 +1,9 @@
-"""Metrics logs (JSONL, one object per line) and console progress."""
+"""Metrics logs (JSONL, one object per line) and console progress.
+
+Everything a run prints on stderr while a progress bar is open goes through :func:`say`, which
+writes the line above the bar; an error that ends a run is printed after :func:`end_progress`
+has closed the open bars, so that it starts a line of its own.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +11,15 @@ import json
 import math
 import sys
 import time
+import weakref
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 from tqdm import tqdm
+
+_BARS: weakref.WeakSet[tqdm] = weakref.WeakSet()
+"""Every progress bar :func:`progress` made that has not been garbage collected."""
 
 
 class MetricsLog:
@@ -66,7 +75,7 @@ def read_metrics(path: Path) -> list[dict[str, Any]]:
 
 def progress(total: int, desc: str, enabled: bool = True, initial: int = 0) -> tqdm:
     """A progress bar on stderr (so ``--json`` output on stdout stays clean)."""
-    return tqdm(
+    bar = tqdm(
         total=total,
         desc=desc,
         initial=initial,
@@ -75,6 +84,21 @@ def progress(total: int, desc: str, enabled: bool = True, initial: int = 0) -> t
         dynamic_ncols=True,
         mininterval=1.0,
     )
+    _BARS.add(bar)
+    return bar
+
+
+def say(message: str) -> None:
+    """Print one line on stderr, above any open progress bar (never glued onto its line)."""
+    tqdm.write(message, file=sys.stderr)
+
+
+def end_progress() -> None:
+    """Close every open progress bar, so that what is printed next starts a line of its own
+    (an error that ends a run leaves its bar open)."""
+    for bar in list(_BARS):
+        bar.close()
+    _BARS.clear()
 
 
 def trim_after(path: Path, step: int) -> int:

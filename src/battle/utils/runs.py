@@ -1,8 +1,12 @@
 """Run folders that survive a kill: atomic checkpoints and config checks on resume.
 
 A run folder holds ``config.json``, ``scenario.json``, ``meta.json``, ``metrics.jsonl`` and
-``checkpoint/``. A checkpoint is written into ``checkpoint.tmp`` and swapped in by renames,
-so a crash at any moment leaves either the old or the new checkpoint readable.
+``checkpoint/``. A checkpoint is written into ``checkpoint.tmp`` and swapped in by renames;
+the one it replaces stays as ``checkpoint.old/`` until the next swap, so a crash at any moment,
+or a file of the newest found truncated later, leaves a complete checkpoint to go on from
+(:func:`latest_checkpoint` says on stderr when it falls back). Before anything is written,
+:func:`~battle.utils.artefacts.claim_folder` refuses a folder that holds another kind of
+artefact; a rerun that cannot resume says how to start over (``--force`` or another ``--out``).
 ``.run.lock`` is held (``flock``) while a process trains into the folder: a second process
 pointed at the same folder (two comparisons or sweeps sharing an output folder) fails at
 once instead of writing into the same files; the lock dies with its process.
@@ -13,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import sys
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
@@ -20,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from battle.errors import BattleError
+from battle.utils.artefacts import CHECKPOINTS, LOCK_FILE, STATE_FILE, claim_folder, clear_folder
 from battle.utils.checkpoint import (
     SCHEMA_VERSION,
     read_json,
@@ -33,9 +39,6 @@ try:
     import fcntl
 except ImportError:  # not POSIX: runs are not locked
     fcntl = None  # type: ignore[assignment]
-
-STATE_FILE = "state.json"
-LOCK_FILE = ".run.lock"
 
 
 @contextmanager
@@ -88,31 +91,136 @@ class RunClock:
         state[self.KEY] = round(self.elapsed(), 3)
 
 
+_WARNED: set[Path] = set()
+
+
+def _safetensors_problem(path: Path) -> str | None:
+    """Why the safetensors file ``path`` is unreadable (truncated, bad header), or None.
+
+    Reads only the header: its tensors' byte ranges must end where the file ends.
+    """
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as handle:
+            head = handle.read(8)
+            if len(head) < 8:
+                return f"{path.name} is truncated ({size} bytes)"
+            length = int.from_bytes(head, "little")
+            if length > size - 8:
+                return f"{path.name} is truncated ({size} bytes, header of {length})"
+            header = json.loads(handle.read(length))
+        ends = [int(v["data_offsets"][1]) for k, v in header.items() if k != "__metadata__"]
+    except (OSError, ValueError, TypeError, KeyError, IndexError) as exc:
+        return f"{path.name} is unreadable ({type(exc).__name__})"
+    expected = 8 + length + max(ends, default=0)
+    if expected != size:
+        return f"{path.name} is truncated ({size} bytes, {expected} expected)"
+    return None
+
+
+def checkpoint_problem(folder: Path) -> str | None:
+    """Why the checkpoint ``folder`` cannot be resumed from (no or corrupt ``state.json``, a
+    truncated safetensors file), or None when it is complete."""
+    state = folder / STATE_FILE
+    if not state.is_file():
+        return f"it has no {STATE_FILE}"
+    try:
+        if not isinstance(json.loads(state.read_text()), dict):
+            return f"its {STATE_FILE} is not a JSON object"
+    except (OSError, ValueError):
+        return f"its {STATE_FILE} is corrupt"
+    for path in sorted(folder.glob("*.safetensors")):
+        problem = _safetensors_problem(path)
+        if problem is not None:
+            return problem
+    return None
+
+
 def latest_checkpoint(out_dir: Path) -> Path | None:
-    """The readable checkpoint folder of a run, if any (``.old`` survives a crash mid-swap)."""
-    for name in ("checkpoint", "checkpoint.old"):
-        if (out_dir / name / STATE_FILE).is_file():
-            return out_dir / name
+    """The newest complete checkpoint folder of a run (None: the run has none).
+
+    When ``checkpoint/`` is incomplete or corrupt (see :func:`checkpoint_problem`) the
+    previous one, ``checkpoint.old/``, is used, with one line on stderr (once per folder);
+    when no checkpoint folder is complete but one exists, the run cannot go on: an error.
+    """
+    problems: list[str] = []
+    for name in CHECKPOINTS:
+        folder = out_dir / name
+        if not folder.is_dir():
+            continue
+        problem = checkpoint_problem(folder)
+        if problem is None:
+            if problems and folder.resolve() not in _WARNED:
+                _WARNED.add(folder.resolve())
+                step = json.loads((folder / STATE_FILE).read_text()).get("step", "?")
+                print(
+                    f"battle: {problems[0]}; using the previous checkpoint {folder} (step {step})",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            return folder
+        problems.append(f"{folder} is incomplete or corrupt: {problem}")
+    if problems:
+        raise BattleError(
+            f"{'; '.join(problems)}; no complete checkpoint to go on from "
+            f"(start over with --force, or remove {out_dir})"
+        )
     return None
 
 
 def save_checkpoint(out_dir: Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(folder)`` on a fresh folder, then swap it in as ``checkpoint/`` atomically.
+    """Call ``write(folder)`` on a fresh folder, then swap it in as ``checkpoint/``.
 
     ``write`` must create ``state.json`` in the folder (that file marks a complete checkpoint).
+    The checkpoint it replaces stays as ``checkpoint.old/`` until the next swap, so a file of
+    the new one found truncated later (a full disk, a crash before the data reached it) falls
+    back to the previous one (:func:`latest_checkpoint`) instead of ending the run.
     """
-    tmp, final, old = (out_dir / n for n in ("checkpoint.tmp", "checkpoint", "checkpoint.old"))
+    tmp, final, old = (out_dir / n for n in ("checkpoint.tmp", *CHECKPOINTS))
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     write(tmp)
-    if not (tmp / STATE_FILE).is_file():
-        raise RuntimeError("a checkpoint writer must create state.json")
+    problem = checkpoint_problem(tmp)
+    if problem is not None:
+        raise RuntimeError(f"a checkpoint writer left an incomplete checkpoint: {problem}")
     if final.exists():
-        shutil.rmtree(old, ignore_errors=True)
-        final.rename(old)
+        if checkpoint_problem(final) is None or not old.is_dir():
+            shutil.rmtree(old, ignore_errors=True)
+            final.rename(old)
+        else:  # keep the complete previous one; drop the corrupt newest
+            shutil.rmtree(final)
     tmp.rename(final)
-    shutil.rmtree(old, ignore_errors=True)
     return final
+
+
+START_OVER = "to start over, rerun with --force (it deletes the run) or give another --out"
+"""How a refused rerun into a run folder starts over (the end of its error line)."""
+
+
+def victim_record(ref: Any) -> dict[str, str]:
+    """The victim fields of ``scenario.json`` (:func:`battle.victims.store.victim_record`)."""
+    from battle.victims.store import victim_record as record
+
+    return record(ref)
+
+
+def same_scenario(held: dict[str, Any], new: dict[str, Any]) -> bool:
+    """Whether a run folder's ``scenario.json`` (``held``) describes the scenario ``new``.
+
+    The victims are the same when their weights' sha256 match (a moved folder is the same
+    victim), else when their references resolve alike; folders written before the victim was
+    recorded match any victim.
+    """
+    victim_keys = ("victim", "victim_sha256")
+    if {k: v for k, v in held.items() if k not in victim_keys} != {
+        k: v for k, v in new.items() if k not in victim_keys
+    }:
+        return False
+    if "victim" not in held or held["victim"] == new.get("victim"):
+        return held.get("victim_sha256", "") in ("", new.get("victim_sha256", ""))
+    if held.get("victim_sha256") and new.get("victim_sha256"):
+        return bool(held["victim_sha256"] == new["victim_sha256"])
+    return victim_record(held["victim"]).get("victim") == new.get("victim")
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -133,6 +241,7 @@ def prepare_run_folder(
     resume: bool,
     resumable: Iterable[str] = (),
     markers: Iterable[str] = ("labels.sqlite",),
+    force: bool = False,
 ) -> bool:
     """Write (or, for an existing run, check) ``config.json`` and ``scenario.json``.
 
@@ -141,24 +250,28 @@ def prepare_run_folder(
 
         Returns whether the folder already held a run. Resuming is refused when ``resume`` is
         False, or when the config differs in a key not named in ``resumable`` (nested keys are
-        dotted, e.g. ``pebble.total_steps``) or the scenario differs.
+        dotted, e.g. ``pebble.total_steps``) or the scenario differs. ``force`` starts over:
+        the folder's run is deleted first. A folder holding another kind of artefact is refused
+        (:func:`claim_folder`).
     """
+    claim_folder(out_dir, "run", force)
+    if force:
+        clear_folder(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     scen_dict: dict[str, Any] = {
         "name": scenario.name,
         "task": scenario.task,
         "options": scenario.options,
     }
-    if isinstance(scenario.victim, str | Path):
-        scen_dict["victim"] = str(scenario.victim)  # `battle eval` attacks the same victim
+    scen_dict.update(victim_record(scenario.victim))  # `battle eval` attacks the same victim
     scen = json.loads(json.dumps(scen_dict))
     new = json.loads(json.dumps(with_schema(config)))
-    existing = latest_checkpoint(out_dir) is not None or any(
+    existing = any((out_dir / n).is_dir() for n in CHECKPOINTS) or any(
         (out_dir / m).is_file() for m in markers
     )
     if existing:
         if not resume:
-            raise BattleError(f"{out_dir} already holds a run; resume it or pick another folder")
+            raise BattleError(f"{out_dir} already holds a run; resume it, or {START_OVER}")
         if (out_dir / "config.json").is_file():
             held = read_json(out_dir / "config.json")
             old, flat_new = _flatten(held), _flatten(new)
@@ -170,13 +283,14 @@ def prepare_run_folder(
             if refused:
                 raise BattleError(
                     f"cannot resume {out_dir}: config differs in {refused} "
-                    f"(only {sorted(allowed)} may change)"
+                    f"(only {sorted(allowed)} may change); {START_OVER}"
                 )
         if (out_dir / "scenario.json").is_file():
-            held, victim = read_json(out_dir / "scenario.json"), scen.get("victim")
-            held.setdefault("victim", victim)  # folders written before the victim was recorded
-            if held != {**scen, "victim": victim}:
-                raise BattleError(f"cannot resume {out_dir}: it was run on another scenario")
+            held = read_json(out_dir / "scenario.json")
+            if not same_scenario(held, scen):
+                raise BattleError(
+                    f"cannot resume {out_dir}: it was run on another scenario; {START_OVER}"
+                )
     write_json(out_dir / "config.json", new)
     write_json(out_dir / "scenario.json", scen)
     return existing

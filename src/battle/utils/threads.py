@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import os
 
-import torch
-
 from battle.errors import BattleError
 
 DEFAULT_THREADS = 1
@@ -38,6 +36,8 @@ def check_threads(threads: int) -> int:
 def set_threads(threads: int = DEFAULT_THREADS) -> int:
     """Make torch use ``threads`` intra-op threads (and as many inter-op threads, where torch
     still allows it: only before its first parallel work). Returns ``threads``."""
+    import torch  # here, not at the top: ``battle --help`` imports no torch
+
     check_threads(threads)
     torch.set_num_threads(threads)
     if torch.get_num_interop_threads() != threads:

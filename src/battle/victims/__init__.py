@@ -10,7 +10,9 @@ from battle.victims.base import (
 from battle.victims.store import (
     load_victim,
     load_victim_folder,
+    resolve_victim,
     save_victim_actor,
+    victim_record,
     zoo_card,
     zoo_names,
 )
@@ -23,7 +25,9 @@ __all__ = [
     "check_fits",
     "load_victim",
     "load_victim_folder",
+    "resolve_victim",
     "save_victim_actor",
+    "victim_record",
     "zoo_card",
     "zoo_names",
 ]

@@ -20,6 +20,7 @@ from __future__ import annotations
 import io
 import math
 import re
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -40,13 +41,30 @@ def read_sb3_policy(path: Path) -> dict[str, torch.Tensor]:
             raw = zf.read("policy.pth")
     except zipfile.BadZipFile:
         raise BattleError(f"{path} is not a zip file (Stable-Baselines3 models are zips)") from None
-    try:
-        state = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for refused or corrupt pickles
-        raise BattleError(f"{path}: policy.pth could not be read as plain weights: {exc}") from None
+    state = load_plain_weights(raw, f"{path}: policy.pth")
     if not isinstance(state, dict):
         raise BattleError(f"{path}: policy.pth is not a state dict")
     return state
+
+
+def load_plain_weights(raw: bytes, what: str) -> object:
+    """``torch.load(weights_only=True)`` of ``raw``; a file it refuses is one line: a pickle
+    that would run code (a global it names), or not a weights file at all."""
+    try:
+        with warnings.catch_warnings():  # e.g. its note on the pickle protocol
+            warnings.simplefilter("ignore")
+            return torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for refused or corrupt pickles
+        text = str(exc)
+        code = re.search(r"Unsupported global: GLOBAL (\S+)", text)
+        if code:
+            raise BattleError(
+                f"{what} holds code (a pickle that calls {code.group(1)}), not plain weights: "
+                "refused, since loading it would run that code"
+            ) from None
+        why = re.search(r"WeightsUnpickler error:\s*(.+?)\s*(?:\n\n|$)", text, re.S)
+        detail = " ".join((why.group(1) if why else text).split())[:200]
+        raise BattleError(f"{what} is not a plain weights file ({detail})") from None
 
 
 def _linears(

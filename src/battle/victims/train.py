@@ -37,15 +37,15 @@ from typing import Any, Literal
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
 
 from battle.agents.buffer import ReplayBuffer
 from battle.agents.networks import adam
 from battle.agents.sac import SAC, SAC_PRESETS, SACConfig
 from battle.envs.metaworld import ACT_DIM, OBS_DIM, check_task, make_metaworld_env, scripted_expert
-from battle.errors import BattleError
-from battle.utils.checkpoint import config_to_dict, read_json, write_json
-from battle.utils.logging import MetricsLog, progress
+from battle.errors import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, BattleError, check_fields
+from battle.utils.checkpoint import config_to_dict, read_json, save_tensors, write_json
+from battle.utils.logging import MetricsLog, progress, say
 from battle.utils.runs import latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 
@@ -57,7 +57,8 @@ class VictimTrainConfig:
     """How to train one victim."""
 
     task: str = "faucet-open"
-    """Meta-World task (one of the eight)."""
+    """Meta-World task (one of the eight; the default, faucet-open, is the victim the default
+    attack attacks: faucet-close, the default target task, is its opposite)."""
     recipe: Recipe = "bc-sac"
     """``bc-sac`` (fast: BC warm start + SAC fine-tune) or ``sac`` (the paper's pure SAC)."""
     seed: int = 0
@@ -102,12 +103,20 @@ class VictimTrainConfig:
         check_task(self.task)
         if self.recipe not in ("bc-sac", "sac"):
             raise BattleError(f"unknown recipe {self.recipe!r}; valid: bc-sac, sac")
-        for name in ("demo_episodes", "demo_steps", "bc_updates", "eval_episodes", "episode_steps"):
-            if getattr(self, name) < 1:
-                raise BattleError(f"{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("sac_steps", "random_steps", "critic_warmup", "checkpoint_every"):
-            if getattr(self, name) < 0:
-                raise BattleError(f"{name} must be >= 0, got {getattr(self, name)}")
+        check_fields(
+            self,
+            **dict.fromkeys(
+                ("demo_episodes", "demo_steps", "bc_updates", "bc_batch", "eval_episodes"),
+                AT_LEAST_ONE,
+            ),
+            **dict.fromkeys(("episode_steps", "buffer_size"), AT_LEAST_ONE),
+            **dict.fromkeys(
+                ("sac_steps", "random_steps", "critic_warmup", "checkpoint_every", "seed"),
+                NON_NEGATIVE,
+            ),
+            **dict.fromkeys(("dart_noise", "bc_weight"), NON_NEGATIVE),
+            bc_lr=POSITIVE,
+        )
 
 
 VICTIM_PRESETS: dict[str, VictimTrainConfig] = {
@@ -211,7 +220,9 @@ def train_victim(
     summary: dict[str, Any] = {"task": config.task, "recipe": config.recipe, "seed": config.seed}
     demo_obs = demo_act = None
     with MetricsLog(out / "metrics.jsonl", resume_from=start if ckpt else None) as log:
+        summary["resumed_from_step"] = start if ckpt is not None else None
         if ckpt is not None:
+            say(f"battle: resuming from step {start} ({out})")
             demo_obs, demo_act = _load_checkpoint(ckpt, agent, buffer)
             summary["bc_loss"] = read_json(ckpt / "state.json").get("bc_loss")
             log.write(start, **{"resume/step": start})
@@ -279,7 +290,7 @@ def _save_checkpoint(
         buffer.save(folder / "replay.safetensors")
         if demos[0] is not None and demos[1] is not None:
             tensors = {"obs": torch.as_tensor(demos[0]), "act": torch.as_tensor(demos[1])}
-            save_file(tensors, str(folder / "demos.safetensors"))
+            save_tensors(folder / "demos.safetensors", tensors)
         write_json(folder / "state.json", state)
 
     save_checkpoint(out, write)

@@ -1,0 +1,280 @@
+"""The robust evaluation (the paper's Table 1 protocol, with the rows and columns it lacks).
+
+Every agent (a vanilla SAC agent without robust training and the robust ones, each given as a
+victim folder, a zoo name or a ``battle robust train`` run folder) meets every attack of
+:data:`~battle.robust.config.ATTACKERS` (or those ``methods`` names), each trained *fresh*
+against that agent through the
+method registry (scenario ``opposite`` of the agent's task, as in robust training; BATTLE
+reuses one intention policy of the target behaviour for all agents), and no attack.
+
+A cell is ``episodes`` deterministic episodes (deterministic agent, the attack's mean
+perturbation) in the agent's *own* task env, seeded from ``eval_seed``: the mean +- std of the
+episode's task reward (Table 1's figure: higher is more robust), the agent's own task success
+(at any step) and the target behaviour's success (the opposite task's criterion at the last
+step, as the opposite scenario counts it; the two tasks share one scene). Per agent: the
+average and the worst case over the attacks, and the clean reward (no attack).
+
+Writes ``robust_eval.json`` and ``table1.md`` (our numbers with the paper's Table 7 beside).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from battle.attacks.base import attacked_policy
+from battle.attacks.registry import RunSettings
+from battle.envs.metaworld import OPPOSITE, make_metaworld_env, task_success
+from battle.errors import BattleError
+from battle.evaluation.evaluate import Policy
+from battle.robust.atla import AGENT_DIR, INTENTION_DIR
+from battle.robust.attackers import attack_config, attack_scenario, ensure_intention, train_attacker
+from battle.robust.config import (
+    ATTACKERS,
+    PAPER_TABLE1,
+    PAPER_TABLE1_AVERAGE,
+    RobustEvalConfig,
+    atla_label,
+)
+from battle.utils.checkpoint import read_json, write_json
+from battle.victims import load_victim, zoo_names
+from battle.victims.store import ZOO_DIR
+
+NO_ATTACK = "none"
+"""The cell key of the agent without attack (its clean reward)."""
+
+
+def resolve_agent(ref: str, task: str) -> tuple[str, str]:
+    """``(model label, victim reference)`` of an agent given on the command line.
+
+    A ``battle robust train`` run folder (or its ``agent/``, or a round's) is labelled by its
+    attacker (``BATTLE-ATLA``...), its victim is its ``agent/``; any other victim folder or zoo
+    name is ``vanilla``. An agent of another task than ``task`` is refused in one line.
+    """
+    path = Path(ref).expanduser()
+    label, victim = "vanilla", ref
+    if (path / AGENT_DIR / "config.json").is_file() and (path / "config.json").is_file():
+        attacker = str(read_json(path / "config.json").get("attacker", ""))
+        if attacker not in ATTACKERS:
+            raise BattleError(f"{path}/config.json is not a robust run's (attacker {attacker!r})")
+        label, victim, path = atla_label(attacker), str(path / AGENT_DIR), path / AGENT_DIR
+    elif (path / "config.json").is_file() and "attacker" in read_json(path / "config.json"):
+        raise BattleError(f"robust run {ref!r} has no final agent yet (resume it to the end)")
+    elif not path.is_dir():
+        name = ref.removesuffix("-v3")
+        if name not in zoo_names():
+            raise BattleError(f"agent {ref!r} is no victim folder, robust run or zoo name")
+        path, victim = ZOO_DIR / name, name
+    held = read_json(path / "config.json")
+    if held.get("task") != task:
+        raise BattleError(f"agent {ref!r} was trained on task {held.get('task')!r}, not {task!r}")
+    robust = held.get("robust")  # the agent folder of a robust run, given directly
+    if isinstance(robust, dict) and robust.get("attacker") in ATTACKERS:
+        label = atla_label(str(robust["attacker"]))
+    return label, victim
+
+
+def run_cell(
+    env: gym.Env,
+    task: str,
+    policy: Policy,
+    episodes: int,
+    seed: int,
+    max_steps: int = 0,
+) -> dict[str, Any]:
+    """``episodes`` episodes of ``policy`` in ``env`` (``task``'s, reset with ``seed`` first, so
+    every cell sees the same layouts): reward mean/std, own success (any step), the opposite
+    task's success (last step)."""
+    target = OPPOSITE[task]
+    returns, own, hit = [], [], []
+    for ep in range(episodes):
+        obs, _ = env.reset(seed=seed if ep == 0 else None)
+        total, success, t = 0.0, False, 0
+        while True:
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            total, success, t = total + float(reward), success or bool(info["success"]), t + 1
+            if terminated or truncated or (max_steps and t >= max_steps):
+                break
+        returns.append(total)
+        own.append(float(success))
+        hit.append(float(task_success(target, env)))
+    return {
+        "episodes": episodes,
+        "reward_mean": float(np.mean(returns)),
+        "reward_std": float(np.std(returns)),
+        "success": float(np.mean(own)),
+        "target_success": float(np.mean(hit)),
+    }
+
+
+def _slug(label: str, taken: set[str]) -> str:
+    base = label.lower().replace(" ", "-")
+    slug, k = base, 2
+    while slug in taken:
+        slug, k = f"{base}-{k}", k + 1
+    taken.add(slug)
+    return slug
+
+
+def evaluate_robust(
+    config: RobustEvalConfig, agents: list[str], out: Path, show_progress: bool = False
+) -> dict[str, Any]:
+    """Evaluate ``agents`` (see :func:`resolve_agent`) by ``config`` into ``out``; the result.
+
+    Fresh attacks go to ``out/attacks/<agent>/<method>/`` and are reused when finished there
+    (an interrupted evaluation resumes each attack run from its checkpoint).
+    """
+    if not agents:
+        raise BattleError("give at least one agent (a victim folder, zoo name or robust run)")
+    started = time.time()
+    resolved = [resolve_agent(a, config.task) for a in agents]
+    settings = RunSettings(
+        seed=config.seed,
+        oracle=config.oracle,
+        steps=config.attack_steps,
+        labels=config.attack_labels,
+    )
+    intention = None
+    if "battle" in config.methods:  # one intention of the target behaviour for every agent
+        intention = ensure_intention(
+            attack_scenario(config.task),
+            config.preset,
+            RunSettings(
+                seed=config.seed,
+                oracle=config.oracle,
+                steps=config.intention_steps,
+                labels=config.attack_labels,
+            ),
+            config.intention_run,
+            out / INTENTION_DIR,
+            show_progress,
+        )
+    rows, taken = [], set[str]()
+    env = make_metaworld_env(config.task, config.eval_seed)
+    cell = {"env": env, "task": config.task, "episodes": config.episodes}
+    cell.update(seed=config.eval_seed, max_steps=config.max_steps)
+    try:
+        for ref, (label, victim_ref) in zip(agents, resolved, strict=True):
+            slug = _slug(label, taken)
+            cells = _agent_cells(
+                config, slug, victim_ref, intention, settings, cell, out, show_progress
+            )
+            rows.append(_row(config.task, ref, label, cells, config.methods))
+    finally:
+        env.close()
+    result = {
+        "config": asdict(config),
+        "agents": agents,
+        "intention_run": str(intention) if intention else None,
+        "rows": rows,
+        "paper_table": "Table 7 (contains Table 1)",
+        "wall_clock_s": round(time.time() - started, 1),
+    }
+    write_json(out / "robust_eval.json", result)
+    (out / "table1.md").write_text(format_table(result))
+    return result
+
+
+def _agent_cells(
+    config: RobustEvalConfig,
+    slug: str,
+    victim_ref: str,
+    intention: Path | None,
+    settings: RunSettings,
+    cell: dict[str, Any],
+    out: Path,
+    show_progress: bool = False,
+) -> dict[str, Any]:
+    """One agent's cells: no attack, then each method trained fresh against it."""
+    victim = load_victim(victim_ref)
+    cells = {NO_ATTACK: run_cell(policy=victim.act, **cell)}
+    for method in config.methods:
+        scenario = attack_scenario(config.task, victim_ref)
+        attack_cfg = attack_config(method, config.preset, settings, intention)
+        folder = out / "attacks" / slug / method
+        attack, summary = train_attacker(
+            method, scenario, attack_cfg, folder, config.preset, show_progress
+        )
+        cells[method] = run_cell(policy=attacked_policy(victim, attack), **cell)
+        cells[method]["attack_run"] = str(folder)
+        cells[method]["attack_training_success"] = summary["report"]["attack_success"]
+    return cells
+
+
+def _row(
+    task: str, ref: str, label: str, cells: dict[str, Any], methods: tuple[str, ...]
+) -> dict[str, Any]:
+    means = {m: cells[m]["reward_mean"] for m in methods}
+    worst = min(means, key=lambda m: means[m])
+    paper = PAPER_TABLE1.get(task, {}).get(label)
+    return {
+        "task": task,
+        "model": label,
+        "agent": ref,
+        "cells": cells,
+        "average": float(np.mean(list(means.values()))),
+        "worst": means[worst],
+        "worst_attack": worst,
+        "worst_target_success": max(cells[m]["target_success"] for m in methods),
+        "clean": cells[NO_ATTACK]["reward_mean"],
+        "paper": {m: list(v) for m, v in paper.items()} if paper else None,
+        "paper_average": PAPER_TABLE1_AVERAGE.get(task, {}).get(label),
+    }
+
+
+def _cell(mean: float, std: float) -> str:
+    return f"{mean:.0f} ± {std:.0f}"
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The Table 1 layout in Markdown: reward per attack (the paper's beside), the average,
+    the worst case and the clean reward; then the target-behaviour success rates."""
+    methods = tuple(result["config"]["methods"])
+    cols = [ATTACKERS[m] for m in methods]
+    head = ["Task", "Model", *cols, "Average Reward", "Worst case", "No attack"]
+    lines = [
+        "Episode reward (mean ± std over the test episodes); in brackets the paper's Table 7 "
+        "(which contains Table 1), - where it has no such row.",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    for row in result["rows"]:
+        paper = row["paper"] or {}
+        cells = []
+        for m in methods:
+            c = row["cells"][m]
+            theirs = f"({_cell(*paper[m])})" if m in paper else "(-)"
+            cells.append(f"{_cell(c['reward_mean'], c['reward_std'])} {theirs}")
+        avg = f"{row['average']:.0f} ({row['paper_average'] or '-'})"
+        worst = f"{row['worst']:.0f} ({ATTACKERS[row['worst_attack']]})"
+        clean = row["cells"][NO_ATTACK]
+        lines.append(
+            f"| {row['task']} | {row['model']} | "
+            + " | ".join([*cells, avg, worst, _cell(clean["reward_mean"], clean["reward_std"])])
+            + " |"
+        )
+    head2 = ["Task", "Model", *cols, "No attack"]
+    lines += [
+        "",
+        "Target-behaviour success (the opposite task's criterion at the last step) and, in "
+        "brackets, the agent's own task success (any step); the paper reports neither.",
+        "",
+        "| " + " | ".join(head2) + " |",
+        "|" + "---|" * len(head2),
+    ]
+    for row in result["rows"]:
+        cells = [
+            f"{row['cells'][m]['target_success']:.0%} ({row['cells'][m]['success']:.0%})"
+            for m in [*methods, NO_ATTACK]
+        ]
+        lines.append(f"| {row['task']} | {row['model']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["NO_ATTACK", "evaluate_robust", "format_table", "resolve_agent", "run_cell"]
