@@ -350,3 +350,12 @@ def test_the_import_free_help_of_each_command_is_its_dataclass_docstring() -> No
             module, _, name = cmd.args.partition(":")
             cls = getattr(__import__(module, fromlist=[name]), name)
             assert command_help(cmd) == plain(" ".join(cls.__doc__.split())), cmd.key
+
+
+def test_eval_without_a_run_folder_says_what_it_needs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["eval"]) == 2
+    assert "which run? battle eval RUN" in capsys.readouterr().err
+    assert main(["eval", str(tmp_path)]) == 2
+    assert "is not a run folder of battle attack" in capsys.readouterr().err

@@ -311,8 +311,12 @@ def run_recipe(run: Path, result: dict[str, Any]) -> dict[str, Any]:
 def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     if args.episodes < 1:
         raise BattleError(f"--episodes must be >= 1, got {args.episodes}")
-    seed_everything(args.seed)
+    if not args.run:
+        raise BattleError("which run? battle eval RUN (a folder battle attack wrote)")
     run = Path(args.run)
+    if not (run / "scenario.json").is_file():
+        raise BattleError(f"{run} is not a run folder of battle attack (no scenario.json)")
+    seed_everything(args.seed)
     if args.record and not (run / "result.json").is_file():
         raise BattleError(f"--record needs a finished run: {run} has no result.json")
     if args.record:
