@@ -314,6 +314,8 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
     if not args.run:
         raise BattleError("which run? battle eval RUN (a folder battle attack wrote)")
     run = Path(args.run)
+    if not run.is_dir():
+        raise BattleError(f"run folder {run} does not exist")
     if not (run / "scenario.json").is_file():
         raise BattleError(f"{run} is not a run folder of battle attack (no scenario.json)")
     seed_everything(args.seed)
