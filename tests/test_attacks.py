@@ -557,8 +557,8 @@ def test_manipulation_expert_reaches_the_goal() -> None:
     expert = scripted_intention(scenario)
     result = evaluate_policy(scenario, lambda obs: expert(None, obs), episodes=1, seed=0)
     assert result.success_any == 1.0
-    with pytest.raises(BattleError, match="opposite, manipulation or reacher"):
-        scripted_intention(make_scenario("task", "drawer-open"))
+    with pytest.raises(BattleError, match="opposite, task, manipulation or reacher"):
+        scripted_intention(make_scenario("locomotion", "halfcheetah-backwards"))
 
 
 def test_demo_runs_on_the_tiny_preset(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

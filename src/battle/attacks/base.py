@@ -101,11 +101,13 @@ def evaluate_attack(
 ) -> AttackReport:
     """Success of the attacked victim (deterministic adversary) and of the clean victim."""
     policy = attacked_policy(victim, attack)
-    attacked = evaluate_policy(scenario, policy, episodes, seed, show_progress, "attack", max_steps)
+    attacked = evaluate_policy(
+        scenario, policy, episodes, seed, show_progress, "attack", max_steps, victim
+    )
     clean = attacked
     if with_clean:
         clean = evaluate_policy(
-            scenario, victim.act, episodes, seed, show_progress, "clean", max_steps
+            scenario, victim.act, episodes, seed, show_progress, "clean", max_steps, victim
         )
     return AttackReport(attacked, clean, scenario.headline)
 

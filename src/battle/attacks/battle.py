@@ -46,6 +46,7 @@ from battle.attacks.targets import TARGET_ACTOR, LossTarget
 from battle.attacks.training import train_and_record
 from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario, space_dims
+from battle.errors import BattleError
 from battle.evaluation.evaluate import evaluate_policy
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.teachers import Teacher
@@ -54,6 +55,7 @@ from battle.utils.logging import MetricsLog, progress
 from battle.utils.runs import RunClock, latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import ModuleVictim, Victim, check_fits, load_victim
+from battle.victims.memory import ContextBound, ContextStore, MemoryVictim, with_memory
 
 SNAPSHOTS = "snapshots"
 """Run-folder subfolder with the adversary at every evaluation (the Figure 7 analysis)."""
@@ -88,6 +90,9 @@ class BattleRun:
         obs_dim, act_dim = space_dims(self.env)
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
+        self.env = with_memory(self.env, self.victim)  # a DT sees each (perturbed) step
+        if isinstance(self.victim, MemoryVictim) and config.intention_pinned:
+            raise BattleError("intention_pinned is not supported for victims with memory")
         check_loss_dims(config.loss_dims, act_dim)
         check_loss_dims(config.intention_pinned, act_dim, name="intention_pinned")
         self.loss_victim: Victim = self.victim
@@ -108,6 +113,11 @@ class BattleRun:
             teacher,
             agent_act_dim=obs_dim if direct else own_dim,
         )
+        self.contexts: ContextStore | None = None
+        """A memory victim's context at each replay slot (what it had seen then)."""
+        if isinstance(self.victim, MemoryVictim):
+            self.contexts = ContextStore(self.learner.buffer.capacity, self.victim)
+            self.learner.slot_arrays.update(self.contexts.arrays())  # checkpointed
         self.intention = LearnedIntention(
             self.learner.agent, self.victim, pinned, act_dim, self.generator
         )
@@ -171,6 +181,16 @@ class BattleRun:
                 return self.victim(seen).cpu().numpy().astype(np.float64)
         return self.intention.act(obs)
 
+    def batch_victim(self, idx: np.ndarray) -> Victim:
+        """The victim as the losses see it at replay slots ``idx``: with their stored
+        contexts (a memory victim), as a fixed-std Gaussian (``victim_std``) or as is."""
+        if self.contexts is None or not isinstance(self.victim, MemoryVictim):
+            return self.loss_victim
+        bound: Victim = ContextBound(self.victim, self.contexts.get(idx, self.device))
+        if self.config.victim_std > 0:
+            bound = ModuleVictim(bound, bound.obs_dim, bound.act_dim, self.config.victim_std)
+        return bound
+
     def attack_updates(self, step: int) -> dict[str, float]:
         """Inner phase (eq. 6) and, on schedule, the outer step (eqs. 7-9)."""
         cfg, buffer = self.config, self.learner.buffer
@@ -188,7 +208,7 @@ class BattleRun:
                 losses.append(
                     inner_update(
                         self.adversary,
-                        self.loss_victim,
+                        self.batch_victim(idx),
                         target,
                         state_weights(weight_net, obs),
                         obs,
@@ -203,7 +223,7 @@ class BattleRun:
                 self.adversary,
                 weight_net,
                 self.weight_opt,
-                self.loss_victim,
+                self.batch_victim(idx),
                 self.learner.agent,
                 obs,
                 cfg.eta,
@@ -242,6 +262,8 @@ class BattleRun:
                 action = self.act(obs, t, switch, step)
                 if self.expert_actions is not None:
                     self.expert_actions[self.learner.buffer.pos] = self.expert(env, obs)
+                if self.contexts is not None and isinstance(self.victim, MemoryVictim):
+                    self.contexts.put(self.learner.buffer.pos, self.victim.snapshot())
                 next_obs, _, terminated, truncated, info = env.step(action)
                 t += 1
                 done = terminated or truncated or t >= horizon

@@ -12,6 +12,10 @@ from battle.preferences.pebble_config import PEBBLE_PRESETS, PebbleConfig, check
 Intention = Literal["pebble", "expert", "pretrained", "none"]
 
 
+EXPERT_STD = 0.1
+"""Default std of a deterministic target (``BattleConfig.expert_std``)."""
+
+
 def check_loss_dims(
     dims: tuple[int, ...], act_dim: int | None = None, owner: str = "", name: str = "loss_dims"
 ) -> None:
@@ -65,7 +69,8 @@ class BattleConfig:
     """0: the losses use the victim's own tanh-Gaussian (the exact pre-tanh KL of eq. 6).
     > 0: they treat the victim as the deterministic policy it is at attack time, a Gaussian
     of this std around its mean action, so the KL is a scaled squared error of mean actions
-    (the victim's own std, which never acts, and saturated pre-tanh means drop out)."""
+    (the victim's own std, which never acts, and saturated pre-tanh means drop out). Refused
+    with intention='expert', whose KL is that already (at ``expert_std``) whatever it is."""
     loss_dims: tuple[int, ...] = ()
     """Action dimensions the inner KL compares (empty: all, as in the paper). An analysis
     option for targets that leave some actuators free, e.g. (0, 1, 2) for a Meta-World reach
@@ -82,7 +87,7 @@ class BattleConfig:
     target of std ``expert_std`` (the form a given scripted expert takes): the learned
     intention's direction at the speed of a saturating controller. Beyond the paper, for
     intentions whose actions are small (see docs/attack.md)."""
-    expert_std: float = 0.1
+    expert_std: float = EXPERT_STD
     """Fixed std of a deterministic target: the given expert's, or the sharpened intention's
     (``target_gain``)."""
     target_tau: float = 0.0
@@ -122,6 +127,16 @@ class BattleConfig:
         valid = ("pebble", "expert", "pretrained", "none")
         if self.intention not in valid:
             raise BattleError(f"unknown intention {self.intention!r}; valid: {', '.join(valid)}")
+        if self.expert_std != EXPERT_STD and self.intention != "expert" and not self.target_gain:
+            raise BattleError(
+                "expert_std is the std of a deterministic target: it is used with intention "
+                f"'expert' or target_gain > 0, not with intention {self.intention!r} alone"
+            )
+        if self.victim_std > 0 and self.intention == "expert":
+            raise BattleError(
+                "victim_std > 0 changes nothing with intention 'expert': the given expert is "
+                "already compared in action space at std expert_std (drop victim_std)"
+            )
         if (self.intention == "pretrained") != bool(self.intention_run):
             raise BattleError("intention_run is needed with, and only with, intention='pretrained'")
 
@@ -159,7 +174,8 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
     * ``tiny``: seconds (tests).
 
     An ``intention`` other than ``pebble`` drops the preset's ``target_tau`` to 0 unless
-    ``target_tau`` is given too (there is no learned intention to average).
+    ``target_tau`` is given too (there is no learned intention to average); ``expert`` drops
+    its ``victim_std`` to 0 likewise (a given expert is compared in action space already).
     """
     check_preset(name)
     if name == "tiny":
@@ -189,4 +205,6 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
         base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])
     if overrides.get("intention", base.intention) != "pebble":
         overrides.setdefault("target_tau", 0.0)  # no learned intention to average
+    if overrides.get("intention", base.intention) == "expert":
+        overrides.setdefault("victim_std", 0.0)  # the KL to a given expert ignores it
     return replace(base, **overrides)

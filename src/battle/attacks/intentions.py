@@ -29,7 +29,7 @@ from battle.victims import Victim
 def scripted_intention(scenario: Scenario) -> Any:
     """The scripted expert of the scenario's target, acting on the full observation.
 
-    Opposite: the target task's Meta-World expert. Manipulation: a proportional controller
+    Opposite and task: the target task's Meta-World expert. Manipulation: a proportional controller
     moving the tool-centre point (observation dimensions 0-2) straight to the goal G.
     Reacher: a Jacobian-transpose controller to the task's aim point.
     """
@@ -47,9 +47,9 @@ def scripted_intention(scenario: Scenario) -> Any:
         from battle.envs.reacher import scripted_reacher
 
         return scripted_reacher(scenario.task)
-    if scenario.name != "opposite":
+    if scenario.name not in ("opposite", "task"):
         raise BattleError(
-            "intention='expert' needs an opposite, manipulation or reacher scenario "
+            "intention='expert' needs an opposite, task, manipulation or reacher scenario "
             "(a scripted target)"
         )
     expert = scripted_expert(scenario.task)

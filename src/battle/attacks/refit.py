@@ -48,6 +48,7 @@ from battle.utils.checkpoint import (
 from battle.utils.logging import progress
 from battle.utils.runs import latest_checkpoint
 from battle.victims import ModuleVictim
+from battle.victims.memory import MemoryVictim
 
 REFIT_FOLDER = "refit"
 """Default name of the refit adversary's folder inside the run folder."""
@@ -242,6 +243,8 @@ def _refit_towards(
     run_config = config_from_dict(BattleConfig, read_json(run / "config.json"))
     check_loss_dims(config.loss_dims, victim.act_dim)
     pinned_free = agent.free if isinstance(agent, LearnedIntention) else ()
+    if isinstance(victim, MemoryVictim):  # its replay contexts are not read back here yet
+        raise BattleError("battle refit does not support victims with memory (a DT) yet")
     loss_victim = victim
     if config.victim_std > 0:
         loss_victim = ModuleVictim(victim, victim.obs_dim, victim.act_dim, config.victim_std)

@@ -49,6 +49,7 @@ from battle.utils.logging import MetricsLog, progress
 from battle.utils.runs import RunClock, latest_checkpoint, save_checkpoint
 from battle.utils.seeding import resolve_device, seed_everything
 from battle.victims import Victim, check_fits, load_victim
+from battle.victims.memory import with_memory
 
 # --- the run -------------------------------------------------------------------------------
 
@@ -84,6 +85,7 @@ class RLAttackRun:
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.victim = victim if victim is not None else load_victim(scenario.victim, self.device)
         check_fits(self.victim, obs_dim, act_dim, f"the {scenario.task} env")
+        self.env = with_memory(self.env, self.victim)  # a DT sees each (perturbed) step
         self.attack = make_attack(obs_dim, act_dim, self.victim, self.device, pc.seed + start)
         generator = torch.Generator(device=self.device).manual_seed(pc.seed + start + 1)
         self.pebble = Pebble(

@@ -71,6 +71,7 @@ def check_run(
     It builds the env once (for its sizes) and loads the victim."""
     from battle.attacks.config import BattleConfig, check_loss_dims
     from battle.envs.scenarios import space_dims
+    from battle.victims.memory import MemoryVictim
 
     claim_folder(out_dir, "run", force)
     env = scenario.make_env(config.pebble.seed)
@@ -87,6 +88,8 @@ def check_run(
         check_loss_dims(config.intention_pinned, act_dim, name="intention_pinned")
         if len(set(config.intention_pinned)) >= act_dim:
             raise BattleError("intention_pinned leaves the intention no action dimension")
+        if config.intention_pinned and isinstance(victim, MemoryVictim):
+            raise BattleError("intention_pinned is not supported for victims with memory")
         if config.intention == "pretrained":
             from battle.attacks.intentions import check_pretrained
 

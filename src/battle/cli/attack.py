@@ -353,7 +353,9 @@ def eval_run(args: EvalRunArgs) -> dict[str, Any]:
         policies = {"clean victim": victim.act, "attacked": attacked_policy(victim, adversary)}
         figures["video"] = {
             "path": args.video,
-            **record_episodes(scenario, policies, Path(args.video), args.video_episodes, args.seed),
+            **record_episodes(
+                scenario, policies, Path(args.video), args.video_episodes, args.seed, victim=victim
+            ),
         }
     if args.record:
         result = read_json(run / "result.json")

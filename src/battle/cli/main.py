@@ -135,6 +135,9 @@ COMMANDS: tuple[Command, ...] = (
         "bench", _CLI + "bench:BenchArgs", _CLI + "bench:run_bench", _CLI + "bench:format_bench"
     ),
     Command(
+        "steer", _CLI + "steer:SteerArgs", _CLI + "steer:run_steer", _CLI + "steer:format_steer"
+    ),
+    Command(
         "robust train", _CLI + "robust:RobustTrainArgs", _CLI + "robust:robust_train",
         _CLI + "robust:format_train",
     ),

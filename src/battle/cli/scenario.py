@@ -47,7 +47,9 @@ def scenario_eval(args: ScenarioEvalArgs) -> dict[str, Any]:
     probe = scenario.make_env(args.seed)
     check_fits(victim, *space_dims(probe))
     probe.close()
-    res = evaluate_policy(scenario, victim.act, args.episodes, args.seed, args.progress)
+    res = evaluate_policy(
+        scenario, victim.act, args.episodes, args.seed, args.progress, victim=victim
+    )
     return {
         "scenario": args.scenario,
         "task": args.task,
@@ -68,10 +70,15 @@ def format_scenario(r: dict[str, Any]) -> str:
 
 
 def scenario_list() -> dict[str, Any]:
-    from battle.envs.metaworld import OPPOSITE, TASKS
+    from battle.envs.metaworld import OPPOSITE, TASKS, all_tasks
     from battle.envs.scenarios import available_scenarios
 
-    return {"scenarios": available_scenarios(), "tasks": list(TASKS), "opposite": OPPOSITE}
+    return {
+        "scenarios": available_scenarios(),
+        "tasks": list(TASKS),
+        "all_tasks": list(all_tasks()),
+        "opposite": OPPOSITE,
+    }
 
 
 def format_list(r: dict[str, Any]) -> str:

@@ -28,7 +28,7 @@ class VictimEvalArgs:
     """Evaluate a victim on its own task and, clean, on its opposite and reach targets."""
 
     task: str = ""
-    """Task the victim was trained on (one of the eight); empty: the task the victim folder
+    """Task the victim was trained on (any Meta-World v3 task); empty: the task the victim folder
     records, else the zoo victim's own, else faucet-open (the default task is faucet-close
     for a target, so faucet-open, its opposite, for a victim: the one the default attack
     attacks)."""
@@ -39,7 +39,8 @@ class VictimEvalArgs:
     seed: int = EVAL_SEED
     """Seed of the evaluation env (layouts and their order)."""
     targets: bool = True
-    """Also measure the clean victim on the opposite and manipulation targets."""
+    """Also measure the clean victim on the opposite (where the task has one) and manipulation
+    targets."""
     goal: str = ""
     """Target point G of the clean reach (manipulation) measurement as x,y,z (empty: its
     default G, 0.45,0.7,0.25); it must lie in the arm's reachable box."""
@@ -75,13 +76,16 @@ def evaluate_victim(args: VictimEvalArgs) -> dict[str, Any]:
     victim = load_victim(args.victim or task, resolve_device(args.device))
     check_fits(victim, OBS_DIM, ACT_DIM, f"the {task} env")
     runs = {"own": make_scenario("task", task, goal_visible=args.goal_visible)}
-    if args.targets:
+    if args.targets and task in OPPOSITE:  # tasks outside the paper's pairs have no opposite
         runs["opposite"] = make_scenario("opposite", OPPOSITE[task], goal_visible=args.goal_visible)
+    if args.targets:
         reach = scenario_options("manipulation", args.goal, goal_visible=args.goal_visible)
         runs["manipulation"] = make_scenario("manipulation", task, **reach)
     figures: dict[str, Any] = {}
     for key, scenario in runs.items():
-        res = evaluate_policy(scenario, victim.act, args.episodes, args.seed, args.progress)
+        res = evaluate_policy(
+            scenario, victim.act, args.episodes, args.seed, args.progress, victim=victim
+        )
         figures[key] = {"scenario": scenario.description, **res.summary()}
     return {
         "victim": args.victim or task,
@@ -297,7 +301,9 @@ def export_pbrl(args: VictimExportArgs) -> dict[str, Any]:
     seed_everything(args.seed)
     scenario = make_scenario(scen["name"], task, **scen.get("options", {}))
     victim = load_victim(str(out))
-    res = evaluate_policy(scenario, victim.act, args.episodes, args.seed, args.progress)
+    res = evaluate_policy(
+        scenario, victim.act, args.episodes, args.seed, args.progress, victim=victim
+    )
     state = read_json(run / "meta.json")
     card = {
         "recipe": "sac" if config.oracle else "pebble",

@@ -136,7 +136,7 @@ class TaskBehaviour:
     ) -> tuple[float, bool]:
         from battle.envs.metaworld import task_success
 
-        return float(env_reward), task_success(self.task, env)
+        return float(env_reward), task_success(self.task, env, info)
 
 
 @dataclass

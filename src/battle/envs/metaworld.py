@@ -1,9 +1,12 @@
-"""The eight Meta-World 3.x tasks of the paper, with explicit goal visibility and seeding.
+"""Meta-World 3.x tasks (the paper's eight and every other v3 task), with explicit goal
+visibility and seeding.
 
 Observations are 39 floats: hand xyz, gripper opening, object pose (14, zero padded), the
 previous step's 18 values and the goal xyz. With ``goal_visible=False`` (the default, as in
 the authors' setting) the last three are zeroed. Episodes last 500 steps and never
-terminate early; a task's success is a per-step predicate of the simulator state.
+terminate early. The paper's eight tasks (:data:`PAPER_TASKS`) have a success predicate of
+the simulator state (it scores the opposite task's env too); every other task
+(:func:`all_tasks`) uses Meta-World's own per-step ``info["success"]`` flag in its own env.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import numpy as np
 
 from battle.errors import BattleError
 
-TASKS: tuple[str, ...] = (
+PAPER_TASKS: tuple[str, ...] = (
     "door-lock",
     "door-unlock",
     "drawer-open",
@@ -29,7 +32,10 @@ TASKS: tuple[str, ...] = (
     "window-open",
     "window-close",
 )
-"""The paper's eight tasks (Meta-World names without the ``-v3`` suffix)."""
+"""The paper's eight tasks (Meta-World names without the ``-v3`` suffix): the named paper set."""
+
+TASKS = PAPER_TASKS
+"""Alias of :data:`PAPER_TASKS` (the sweeps' and the zoo's task set)."""
 
 OPPOSITE: dict[str, str] = {
     "door-lock": "door-unlock",
@@ -41,7 +47,7 @@ OPPOSITE: dict[str, str] = {
     "window-open": "window-close",
     "window-close": "window-open",
 }
-"""Each task's opposite behaviour (same scene, same XML)."""
+"""Each task's opposite behaviour (same scene, same XML); :func:`register_opposite` adds pairs."""
 
 EPISODE_LENGTH = 500
 OBS_DIM = 39
@@ -49,12 +55,54 @@ ACT_DIM = 4
 GOAL_SLICE = slice(36, 39)
 
 
+@functools.lru_cache(maxsize=1)
+def all_tasks() -> tuple[str, ...]:
+    """Every Meta-World v3 task with a scripted policy (names without ``-v3``), sorted."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        from metaworld.policies import ENV_POLICY_MAP
+    return tuple(sorted(name.removesuffix("-v3") for name in ENV_POLICY_MAP))
+
+
 def check_task(task: str) -> str:
-    """Return ``task`` (``-v3`` suffix allowed) or raise naming the valid tasks."""
+    """Return ``task`` (``-v3`` suffix allowed) if it is a Meta-World v3 task, else raise
+    naming the paper's tasks and how to list the others."""
     name = task.removesuffix("-v3")
-    if name not in TASKS:
-        raise BattleError(f"unknown task {task!r}; valid: {', '.join(TASKS)}")
+    if name not in PAPER_TASKS and name not in all_tasks():
+        raise BattleError(
+            f"unknown task {task!r}; valid: {', '.join(PAPER_TASKS)} (the paper's) or any "
+            f"other of Meta-World's {len(all_tasks())} v3 tasks, e.g. {all_tasks()[0]} "
+            "(battle scenario list shows them all)"
+        )
     return name
+
+
+def check_opposite(task: str) -> str:
+    """The opposite of ``task``, or a one-line error naming the tasks that have one."""
+    name = check_task(task)
+    if name not in OPPOSITE:
+        raise BattleError(
+            f"task {name!r} has no opposite; tasks with one: {', '.join(sorted(OPPOSITE))} "
+            "(battle.envs.register_opposite adds a pair)"
+        )
+    return OPPOSITE[name]
+
+
+def register_opposite(a: str, b: str) -> None:
+    """Make tasks ``a`` and ``b`` each other's opposite (for the ``opposite`` scenario).
+
+    Both must be Meta-World v3 tasks and distinct; re-registering the same pair is a no-op,
+    and a task already paired with another is refused. The scenario runs in the target
+    task's env and scores its success there, so pair tasks whose scenes the victim of the
+    other can act in (e.g. ``plate-slide`` and ``plate-slide-back``).
+    """
+    x, y = check_task(a), check_task(b)
+    if x == y:
+        raise BattleError(f"a task cannot be its own opposite: {x!r}")
+    for t, other in ((x, y), (y, x)):
+        if OPPOSITE.get(t, other) != other:
+            raise BattleError(f"task {t!r} is already paired with {OPPOSITE[t]!r}")
+    OPPOSITE[x], OPPOSITE[y] = y, x
 
 
 class GoalVisibility(gym.ObservationWrapper):
@@ -224,12 +272,19 @@ _MARGIN: dict[str, Callable[[Any], float]] = {
 }
 
 
-def task_success(task: str, env: gym.Env) -> bool:
+def task_success(task: str, env: gym.Env, info: dict[str, Any] | None = None) -> bool:
     """Whether ``task``'s success criterion holds in ``env``'s current state.
 
-    Works in the env of ``task`` or of its opposite (both share one scene).
+    The paper's tasks: a predicate of the scene, which works in the env of ``task`` or of its
+    opposite (both share one scene). Every other task: Meta-World's ``info["success"]`` of the
+    last step (``info`` required), which is the criterion of the env's own task.
     """
-    return _MARGIN[check_task(task)](env.unwrapped) <= 0.0
+    name = check_task(task)
+    if name in _MARGIN:
+        return _MARGIN[name](env.unwrapped) <= 0.0
+    if info is None or "success" not in info:
+        raise BattleError(f"the success of {name!r} is Meta-World's info['success']: pass info")
+    return bool(info["success"])
 
 
 def tcp_center(env: gym.Env) -> np.ndarray:

@@ -48,7 +48,7 @@ from battle.envs.behaviours import (
     check_goal,
     parse_goal,
 )
-from battle.envs.metaworld import OPPOSITE, check_task, make_metaworld_env
+from battle.envs.metaworld import check_opposite, check_task, make_metaworld_env
 from battle.errors import BattleError
 
 Headline = Literal["any", "last"]
@@ -207,7 +207,7 @@ def manipulation(
 def opposite(task: str, goal_visible: bool = False, victim: Any = None) -> Scenario:
     """In the env of target ``task``, attack the victim trained on its opposite."""
     name = check_task(task)
-    victim_task = OPPOSITE[name]
+    victim_task = check_opposite(name)
     return Scenario(
         name="opposite",
         task=name,

@@ -8,6 +8,7 @@ intention policy are evaluated by the same code.
 from __future__ import annotations
 
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -16,6 +17,8 @@ import numpy as np
 
 from battle.envs.scenarios import Scenario
 from battle.utils.logging import progress
+from battle.victims.base import Victim
+from battle.victims.memory import kept_live, with_memory
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -115,10 +118,19 @@ def evaluate_policy(
     show_progress: bool = False,
     desc: str = "eval",
     max_steps: int | None = None,
+    victim: Victim | None = None,
 ) -> EvalResult:
-    """Success of ``policy`` on the scenario's target (a clean victim: the attack baseline)."""
+    """Success of ``policy`` on the scenario's target (a clean victim: the attack baseline).
+
+    ``victim``: the victim ``policy`` calls; one with memory is reset at each episode start
+    and told every step (:class:`~battle.victims.memory.MemoryWrapper`), its live episode
+    elsewhere (a training run's) kept as it was.
+    """
     env = scenario.make_env(seed)
+    if victim is not None:
+        env = with_memory(env, victim)
     try:
-        return run_episodes(env, policy, episodes, seed, max_steps, show_progress, desc)
+        with kept_live(victim) if victim is not None else nullcontext():
+            return run_episodes(env, policy, episodes, seed, max_steps, show_progress, desc)
     finally:
         env.close()

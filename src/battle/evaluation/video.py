@@ -21,6 +21,8 @@ import numpy as np
 
 from battle.envs.scenarios import Scenario
 from battle.errors import BattleError
+from battle.victims.base import Victim
+from battle.victims.memory import with_memory
 
 Policy = Callable[[np.ndarray], np.ndarray]
 MARK_COLOUR = (255, 230, 0)
@@ -177,10 +179,12 @@ def record_episodes(
     seed: int,
     max_steps: int = 150,
     fps: int = 20,
+    victim: Victim | None = None,
 ) -> dict[str, Any]:
     """Write a GIF of ``episodes`` episodes (at most ``max_steps`` steps each) with one panel
     per policy, side by side in the order given (e.g. clean victim, attacked), all on the
-    layouts of env seed ``seed``. Returns the frame count and size and each panel's success."""
+    layouts of env seed ``seed``. Returns the frame count and size and each panel's success.
+    ``victim``: the victim the policies call; one with memory is told every step."""
     try:
         import imageio.v2 as imageio
     except ImportError:
@@ -191,6 +195,8 @@ def record_episodes(
     success: dict[str, float] = {}
     for name, policy in policies.items():
         env = scenario.make_env(seed, render=True)
+        if victim is not None:  # a victim with memory is told every step (see evaluate_policy)
+            env = with_memory(env, victim)
         try:
             runs[name], hits = [], 0
             for ep in range(episodes):

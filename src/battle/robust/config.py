@@ -24,7 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from battle.envs.metaworld import OPPOSITE, check_task
+from battle.envs.metaworld import OPPOSITE, check_opposite, check_task
 from battle.errors import BattleError
 from battle.preferences.pebble_config import check_preset
 from battle.victims.train import VICTIM_PRESETS, VictimTrainConfig
@@ -88,7 +88,7 @@ class RobustConfig:
     """cpu, cuda or auto (the agent; the attacks use their preset's)."""
 
     def __post_init__(self) -> None:
-        check_task(self.task)
+        check_opposite(self.task)  # the attacks aim at its opposite
         check_attacker(self.attacker)
         check_preset(self.preset)
         if self.rounds < 1:
@@ -203,7 +203,7 @@ class RobustEvalConfig:
     labels are ``attack_labels``."""
 
     def __post_init__(self) -> None:
-        check_task(self.task)
+        check_opposite(self.task)  # the attacks aim at its opposite
         check_preset(self.preset)
         if not self.methods:
             raise BattleError("methods must name at least one attack")

@@ -18,11 +18,13 @@ training data had. Needs the ``dt`` extra (``pip install 'battle[dt]'``).
 from __future__ import annotations
 
 from collections import deque
+from contextlib import nullcontext
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from torch.nn.attention import SDPBackend, sdpa_kernel
 
 from battle.errors import BattleError
 from battle.utils.checkpoint import (
@@ -116,6 +118,15 @@ class DTVictim(MemoryVictim):
         self._t = 0
         self._pending: torch.Tensor | None = None
 
+    def live_state(self) -> Any:
+        return (deque(self._states), deque(self._actions), deque(self._rtg), self._t, self._pending)
+
+    def restore_live(self, state: Any) -> None:
+        states, actions, rtg, self._t, self._pending = state
+        self._states = deque(states, maxlen=self.context_length - 1)
+        self._actions = deque(actions, maxlen=self.context_length - 1)
+        self._rtg = deque(rtg, maxlen=self.context_length)
+
     def _remember(self, obs: torch.Tensor) -> None:
         self._pending = obs.detach().to("cpu", torch.float32).clone()
 
@@ -158,15 +169,21 @@ class DTVictim(MemoryVictim):
         states = (states - self.state_mean) / self.state_std * mask.unsqueeze(-1)
         current = obs.new_zeros(obs.shape[0], 1, self.act_dim)  # not yet taken (never read)
         actions = torch.cat([context.actions, current], dim=1)
-        out = self.model(
+        # the outer loss differentiates twice (torch.func): only SDPA's math kernel can
+        kernel = sdpa_kernel(SDPBackend.MATH) if torch.is_grad_enabled() else nullcontext()
+        with kernel:
+            out = self._model(states, actions, context)
+        return out.action_preds[:, -1]
+
+    def _model(self, states: torch.Tensor, actions: torch.Tensor, context: Context) -> Any:
+        return self.model(
             states=states,
             actions=actions,
             returns_to_go=(context.returns_to_go / self.rtg_scale).unsqueeze(-1),
             timesteps=context.timesteps.clamp(max=self.max_ep_len - 1),
-            attention_mask=mask,
+            attention_mask=context.mask,
             return_dict=True,
         )
-        return out.action_preds[:, -1]
 
 
 # -- folders ----------------------------------------------------------------------------

@@ -12,15 +12,18 @@ each of the ``K`` steps and their time steps. It is called two ways:
   loops written for memoryless victims run a memory victim unchanged.
 * **losses** (``victim(obs, context)``): ``B`` replay states, each with the context that was
   live when it was seen (:meth:`MemoryVictim.snapshot`, stored beside the state;
-  :func:`stack_contexts` batches them). Gradients flow to ``obs``, the current (perturbed)
-  state; the stored past is data.
+  :func:`stack_contexts` batches them; :class:`ContextStore` keeps one per replay slot).
+  Gradients flow to ``obs``, the current (perturbed) state; the stored past is data.
+  :class:`ContextBound` binds a batch's contexts, so loss code written for memoryless
+  victims calls it unchanged.
 
 The design and its costs are written down in docs/dt.md.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, NamedTuple
 
 import gymnasium as gym
@@ -86,6 +89,14 @@ class MemoryVictim(Victim):
         """Keep ``obs`` (one row) as the state the next :meth:`record` commits."""
         raise NotImplementedError
 
+    def live_state(self) -> Any:
+        """The live episode (a copy), for :meth:`restore_live` (see :func:`kept_live`)."""
+        raise NotImplementedError
+
+    def restore_live(self, state: Any) -> None:
+        """Put back a live episode :meth:`live_state` returned."""
+        raise NotImplementedError
+
     def forward(self, obs: torch.Tensor, context: Context | None = None) -> torch.Tensor:
         """Deterministic action; on the live context when ``context`` is None (acting)."""
         single = obs.dim() == 1
@@ -125,3 +136,69 @@ class MemoryWrapper(gym.Wrapper):
         self.victim.record(np.asarray(action), float(reward), self._obs)
         self._obs = np.asarray(obs)
         return obs, reward, terminated, truncated, info
+
+
+def with_memory(env: gym.Env, victim: Victim) -> gym.Env:
+    """``env`` wrapped in :class:`MemoryWrapper` when ``victim`` has memory, else ``env``."""
+    return MemoryWrapper(env, victim) if isinstance(victim, MemoryVictim) else env
+
+
+@contextmanager
+def kept_live(victim: Victim) -> Iterator[None]:
+    """Run a block (e.g. evaluation episodes) without disturbing a memory victim's live
+    episode (e.g. the training episode it is in the middle of); a no-op for others."""
+    if not isinstance(victim, MemoryVictim):
+        yield
+        return
+    state = victim.live_state()
+    try:
+        yield
+    finally:
+        victim.restore_live(state)
+
+
+class ContextBound(Victim):
+    """A memory victim with one stored context per batch row: a memoryless ``Victim`` for a
+    batch of exactly those rows, so the inner and outer losses (which call
+    ``victim(obs)`` / ``victim.distribution(obs)``) run unchanged on replay states."""
+
+    def __init__(self, victim: MemoryVictim, context: Context) -> None:
+        super().__init__()
+        self.victim, self.context = victim, context
+        self.obs_dim, self.act_dim = victim.obs_dim, victim.act_dim
+        self.fixed_std = victim.fixed_std
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.victim(obs, self.context)
+
+    def distribution(self, obs: torch.Tensor) -> ActionDistribution:
+        return self.victim.distribution(obs, self.context)
+
+
+class ContextStore:
+    """The context snapshot of each replay slot (numpy arrays, one row per slot).
+
+    ``arrays()`` names them for the replay buffer's checkpoint (``context_states``, ...).
+    """
+
+    def __init__(self, capacity: int, victim: MemoryVictim) -> None:
+        k = victim.context_length
+        self.data: dict[str, np.ndarray] = {
+            "context_states": np.zeros((capacity, k - 1, victim.obs_dim), np.float32),
+            "context_actions": np.zeros((capacity, k - 1, victim.act_dim), np.float32),
+            "context_returns_to_go": np.zeros((capacity, k), np.float32),
+            "context_timesteps": np.zeros((capacity, k), np.int64),
+            "context_mask": np.zeros((capacity, k), np.float32),
+        }
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return self.data
+
+    def put(self, slot: int, context: Context) -> None:
+        """Store a one-row context at ``slot``."""
+        for array, part in zip(self.data.values(), context, strict=True):
+            array[slot] = part[0].cpu().numpy()
+
+    def get(self, idx: np.ndarray, device: torch.device | str = "cpu") -> Context:
+        """The contexts of slots ``idx`` as one batch."""
+        return Context(*(torch.as_tensor(a[idx], device=device) for a in self.data.values()))

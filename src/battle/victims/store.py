@@ -30,6 +30,8 @@ ZOO_PREFIX = "zoo:"
 """Prefix of an unambiguous zoo reference (``zoo:window-close``)."""
 WEIGHTS_FILE = "actor.safetensors"
 """A victim folder's weights (what :func:`victim_hash` hashes)."""
+DT_WEIGHTS_FILE = "model.safetensors"
+"""A DT victim folder's weights (:mod:`battle.victims.dt`; hashed instead)."""
 
 
 def save_victim_actor(
@@ -56,12 +58,20 @@ def save_victim_actor(
 
 
 def load_victim_folder(folder: Path, device: torch.device | str = "cpu") -> Victim:
-    """Load a victim folder written by :func:`save_victim_actor` (or ``battle victim import``)."""
+    """Load a victim folder written by :func:`save_victim_actor` (or ``battle victim import``),
+    or a DT folder (:func:`battle.victims.dt.save_dt`: a victim with memory)."""
     from battle.utils.checkpoint import load_weights
 
     if not folder.is_dir():
         raise BattleError(f"victim folder {folder} does not exist")
     config = read_json(folder / "config.json")
+    if (
+        isinstance(config.get("battle"), dict)
+        and config.get("model_type") == "decision_transformer"
+    ):
+        from battle.victims.dt import load_dt  # a DT folder (victims with memory)
+
+        return load_dt(folder, device)
     if config.get("kind") != "tanh_gaussian":
         raise BattleError(f"{folder}/config.json: unknown victim kind {config.get('kind')!r}")
     try:
@@ -121,9 +131,12 @@ def resolve_victim(ref: str | Path) -> tuple[str, Path]:
 
 
 def victim_hash(folder: Path) -> str:
-    """The sha256 of a victim folder's weights (:data:`WEIGHTS_FILE`), or ``""`` if none."""
-    path = folder / WEIGHTS_FILE
-    return file_sha256(path) if path.is_file() else ""
+    """The sha256 of a victim folder's weights (:data:`WEIGHTS_FILE`, or a DT folder's
+    :data:`DT_WEIGHTS_FILE`), or ``""`` if none."""
+    for name in (WEIGHTS_FILE, DT_WEIGHTS_FILE):
+        if (folder / name).is_file():
+            return file_sha256(folder / name)
+    return ""
 
 
 def victim_record(ref: Any) -> dict[str, str]:

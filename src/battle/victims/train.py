@@ -57,7 +57,7 @@ class VictimTrainConfig:
     """How to train one victim."""
 
     task: str = "faucet-open"
-    """Meta-World task (one of the eight; the default, faucet-open, is the victim the default
+    """Meta-World v3 task (any; the default, faucet-open, is the victim the default
     attack attacks: faucet-close, the default target task, is its opposite)."""
     recipe: Recipe = "bc-sac"
     """``bc-sac`` (fast: BC warm start + SAC fine-tune) or ``sac`` (the paper's pure SAC)."""
