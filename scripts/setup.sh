@@ -6,7 +6,7 @@ PY=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
-if ! .venv/bin/python -c "import battle, torch, pytest, xdist, ray, sklearn" >/dev/null 2>&1; then
+if ! .venv/bin/python -c "import battle, torch, pytest, xdist, ray, sklearn, hypothesis, transformers, minari, h5py" >/dev/null 2>&1; then
   .venv/bin/pip install -q --upgrade pip
   # The pinned CPU build first: an open-ended torch requirement would pull a multi-GB CUDA build.
   .venv/bin/pip install -q torch==2.13.0
