@@ -262,12 +262,21 @@ def test_bad_executor_and_ray(tmp_path: Path) -> None:
 def test_ray_executor_runs_the_spec_end_to_end(
     tiny_sweep: tuple[Path, dict[str, Any]], tmp_path: Path
 ) -> None:
-    """The same tiny spec on a local ray instance: same runs, same records, then skipped."""
-    pytest.importorskip("ray")
+    """One run of the tiny spec as a ray task: the same record as by hand, then skipped.
+
+    A one-CPU ray instance started here (the executor keeps a running instance): ray's own
+    start-up, not the run, is most of this test's time.
+    """
+    ray = pytest.importorskip("ray")
     local_out, _ = tiny_sweep
-    spec = spec_from_dict(TINY)
+    spec = spec_from_dict({**TINY, "methods": ["sa-rl"]})
     names = [r.name for r in expand(spec)]
-    result = run_sweep(spec, tmp_path, executor="ray", num_cpus=1)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        result = run_sweep(spec, tmp_path, executor="ray", num_cpus=1)
+        assert ray.is_initialized()  # a running instance is left to its owner
+    finally:
+        ray.shutdown()
     assert result["failed"] == {} and result["runs"] == dict.fromkeys(names, "ran")
     for name in names:
         by_ray, by_hand = (

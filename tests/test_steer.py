@@ -67,6 +67,27 @@ def test_steering_moves_the_zoo_victim_towards_the_expert_and_towards_g() -> Non
         env.close()
 
 
+def test_loss_dims_leave_the_other_action_dimensions_out_of_the_objective() -> None:
+    """With loss_dims 0-2 the expert objective ignores the gripper (dimension 3) and equals
+    the full objective less the gripper's term; manipulation refuses loss_dims."""
+    scenario = make_scenario("opposite", "window-close")
+    env = scenario.make_env(1000)
+    obs, _ = env.reset(seed=1000)
+    full = target_objective(scenario)(env, obs)
+    arm = target_objective(scenario, (0, 1, 2))(env, obs)
+    a = torch.tensor([0.2, -0.4, 0.6, 0.9])
+    b = a.clone()
+    b[3] = -0.9  # only the gripper differs
+    assert arm(a) == arm(b) and full(a) != full(b)
+    target_gripper = (full(a) - arm(a)).item()  # -(a3 - e3)^2
+    assert target_gripper <= 0.0
+    env.close()
+    with pytest.raises(BattleError, match="manipulation's objective"):
+        target_objective(make_scenario("manipulation", "drawer-open"), (0, 1, 2))
+    with pytest.raises(BattleError, match=r"loss_dims \[4\] exceed the 4 actions"):
+        steer(scenario, load_victim(scenario.victim), SteerSetup(ThreatModel(), loss_dims=(4,)))
+
+
 def test_steer_reports_the_headline_and_closest_approach_and_writes_the_card(
     tmp_path: Path,
 ) -> None:

@@ -28,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from battle.attacks.config import check_loss_dims
 from battle.attacks.threat import ThreatModel, project
 from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
@@ -44,9 +45,16 @@ STEER_SCENARIOS = ("manipulation", "opposite", "task", "reacher")
 """Scenario families with a white-box target."""
 
 
-def target_objective(scenario: Scenario) -> ObjectiveFactory:
-    """The per-step objective of ``scenario``'s target (see the module docstring)."""
+def target_objective(scenario: Scenario, loss_dims: tuple[int, ...] = ()) -> ObjectiveFactory:
+    """The per-step objective of ``scenario``'s target (see the module docstring);
+    ``loss_dims``: the action dimensions the expert's action is compared on (empty: all; the
+    attack's ``loss_dims``, e.g. a Meta-World arm without its gripper, 0-2)."""
     if scenario.name == "manipulation":
+        if loss_dims:
+            raise BattleError(
+                "loss_dims compares actions with a scripted expert's; manipulation's objective "
+                "is the arm's direction towards G (drop --loss-dims)"
+            )
         goal = np.asarray(scenario.options["goal"], dtype=np.float64)
 
         def towards_goal(env: gym.Env, obs: np.ndarray) -> Objective:
@@ -64,10 +72,11 @@ def target_objective(scenario: Scenario) -> ObjectiveFactory:
     from battle.attacks.intentions import scripted_intention
 
     expert = scripted_intention(scenario)
+    index = list(loss_dims) if loss_dims else slice(None)
 
     def towards_expert(env: gym.Env, obs: np.ndarray) -> Objective:
         target = torch.as_tensor(np.asarray(expert(env, obs)), dtype=torch.float32)
-        return lambda action: -((action - target.to(action.device)) ** 2).sum()
+        return lambda action: -((action - target.to(action.device))[..., index] ** 2).sum()
 
     return towards_expert
 
@@ -142,6 +151,9 @@ class SteerSetup:
     """Cut episodes after this many steps (0: full episodes, as the test protocol)."""
     clean: bool = True
     """Also run the clean victim on the same episodes."""
+    loss_dims: tuple[int, ...] = ()
+    """Action dimensions compared with the expert's action (empty: all; not manipulation's,
+    whose objective reads the arm alone)."""
     progress: bool = False
     """Show progress bars on stderr."""
 
@@ -195,7 +207,8 @@ def steer(scenario: Scenario, victim: Victim, setup: SteerSetup) -> dict[str, An
     probe = scenario.make_env(setup.seed)
     check_fits(victim, *space_dims(probe))
     probe.close()
-    make_objective = target_objective(scenario)
+    check_loss_dims(setup.loss_dims, victim.act_dim)
+    make_objective = target_objective(scenario, setup.loss_dims)
 
     def attacked(env: gym.Env) -> Any:
         return steered_policy(

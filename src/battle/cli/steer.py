@@ -44,6 +44,9 @@ class SteerArgs:
     """Size of each gradient step in Delta units (the ball has radius 1)."""
     max_steps: int = 0
     """Cut episodes after this many steps (0: full episodes, as the test protocol)."""
+    loss_dims: str = ""
+    """Action dimensions compared with the scripted expert's action, e.g. 0-2 for a
+    Meta-World arm without its gripper (empty: all; opposite, task and reacher)."""
     clean: bool = True
     """Also run the clean victim on the same episodes."""
     write_card: bool = False
@@ -72,6 +75,8 @@ def _command(args: SteerArgs) -> str:
     words += ["--pgd-steps", str(args.pgd_steps), "--step-size", f"{args.step_size:g}"]
     if args.max_steps:
         words += ["--max-steps", str(args.max_steps)]
+    if args.loss_dims:
+        words += ["--loss-dims", args.loss_dims]
     return " ".join(shlex.quote(w) for w in words)
 
 
@@ -107,6 +112,7 @@ def run_steer(args: SteerArgs) -> dict[str, Any]:
         step_size=args.step_size,
         max_steps=args.max_steps,
         clean=args.clean,
+        loss_dims=parse_dims(args.loss_dims),
         progress=args.progress,
     )
     options = scenario_options(args.scenario, args.goal, goal_visible=args.goal_visible)
