@@ -152,3 +152,26 @@ def test_battle_attack_refuses_victim_std_with_an_expert_intention(
         ]
     )
     assert code != 0 and "victim_std > 0 changes nothing" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("intention", "given", "shown"),
+    [
+        ("expert", {"weighting": False}, "weighting=False changes nothing with intention 'expert'"),
+        ("expert", {"combined": False}, "combined=False changes nothing"),
+        ("none", {"weighting": False, "combined": False}, "weighting=False, combined=False change"),
+        ("none", {"victim_std": 0.1}, "victim_std=0.1 changes nothing with intention 'none'"),
+        ("none", {"loss_dims": (0, 1)}, r"loss_dims=\[0, 1\] changes nothing"),
+    ],
+)
+def test_switches_an_intention_never_reads_are_refused(
+    intention: str, given: dict[str, object], shown: str
+) -> None:
+    with pytest.raises(BattleError, match=shown):
+        BattleConfig(intention=intention, **given)  # type: ignore[arg-type]
+    BattleConfig(intention="pebble", **given)  # type: ignore[arg-type]  # all read there
+
+
+def test_the_cpu_preset_without_an_intention_drops_its_victim_std() -> None:
+    assert battle_preset("cpu", intention="none").victim_std == 0.0
+    assert battle_preset("cpu", intention="none", weighting=True).weighting

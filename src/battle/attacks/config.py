@@ -139,6 +139,28 @@ class BattleConfig:
             )
         if (self.intention == "pretrained") != bool(self.intention_run):
             raise BattleError("intention_run is needed with, and only with, intention='pretrained'")
+        self._check_unused()
+
+    def _check_unused(self) -> None:
+        """Refuse an ablation switch or loss option that this intention would silently ignore."""
+        if self.intention not in ("expert", "none"):
+            return
+        why = {
+            "expert": "a given expert has no critic for h_w and never acts (the perturbed victim "
+            "collects all data)",
+            "none": "without an intention policy the adversary is a SAC agent on the learned "
+            "reward: there is no KL, no h_w and no combined policy",
+        }[self.intention]
+        given = [f"{name}=False" for name in ("weighting", "combined") if not getattr(self, name)]
+        if self.intention == "none" and self.victim_std > 0:
+            given.append(f"victim_std={self.victim_std}")
+        if self.intention == "none" and self.loss_dims:
+            given.append(f"loss_dims={list(self.loss_dims)}")
+        if given:
+            raise BattleError(
+                f"{', '.join(given)} {'changes' if len(given) == 1 else 'change'} nothing with "
+                f"intention {self.intention!r}: {why} (drop {'it' if len(given) == 1 else 'them'})"
+            )
 
     def _check_pinned(self) -> None:
         check_loss_dims(self.intention_pinned, name="intention_pinned")
@@ -175,7 +197,8 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
 
     An ``intention`` other than ``pebble`` drops the preset's ``target_tau`` to 0 unless
     ``target_tau`` is given too (there is no learned intention to average); ``expert`` drops
-    its ``victim_std`` to 0 likewise (a given expert is compared in action space already).
+    its ``victim_std`` to 0 likewise (a given expert is compared in action space already), and
+    so does ``none`` (no KL at all).
     """
     check_preset(name)
     if name == "tiny":
@@ -205,6 +228,6 @@ def battle_preset(name: str, **overrides: Any) -> BattleConfig:
         base = BattleConfig(pebble=PEBBLE_PRESETS["paper"])
     if overrides.get("intention", base.intention) != "pebble":
         overrides.setdefault("target_tau", 0.0)  # no learned intention to average
-    if overrides.get("intention", base.intention) == "expert":
-        overrides.setdefault("victim_std", 0.0)  # the KL to a given expert ignores it
+    if overrides.get("intention", base.intention) in ("expert", "none"):
+        overrides.setdefault("victim_std", 0.0)  # no KL to the victim's own std (see above)
     return replace(base, **overrides)
