@@ -106,8 +106,10 @@ def test_shipped_specs_load_and_expand() -> None:
         "figure5_opposite",
         "table2_ablations_manipulation",
         "table2_ablations_opposite",
-        "table6_labels",
-        "figure8_budgets",
+        "table6_labels_manipulation",
+        "table6_labels_opposite",
+        "figure8_budgets_manipulation",
+        "figure8_budgets_opposite",
     ):
         assert {base, f"{base}_cpu"} <= names
     for path in paths:
