@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from torch.nn.attention import SDPBackend, sdpa_kernel
 
 pytest.importorskip("transformers")
 pytest.importorskip("minari")
@@ -28,7 +29,7 @@ from battle.victims.datasets import (
 )
 from battle.victims.dt import DTVictim, load_dt, load_hf_checkpoint
 from battle.victims.dt_train import TINY, DTConfig, make_model, train_dt
-from battle.victims.memory import MemoryWrapper, stack_contexts
+from battle.victims.memory import Context, MemoryWrapper, stack_contexts
 
 OBS, ACT = 17, 6
 
@@ -374,3 +375,49 @@ def test_dataset_and_train_dt_commands(tmp_path: Path, capsys: pytest.CaptureFix
     assert load_dt(out).obs_dim == OBS
     assert main([*argv]) != 0  # the folder holds a victim now
     assert "not empty" in capsys.readouterr().err
+
+
+def _random_contexts(k: int, generator: torch.Generator) -> Context:
+    rows = 3
+    mask = torch.ones(rows, k)
+    mask[1, :2] = 0.0  # two steps of padding before the episode start
+    mask[2, :-1] = 0.0  # the episode's first step: the current state alone
+    past = mask[:, :-1].unsqueeze(-1)
+    steps = (torch.arange(k) + 7).repeat(rows, 1) * mask.long()
+    return Context(
+        torch.randn(rows, k - 1, OBS, generator=generator) * past,
+        torch.rand(rows, k - 1, ACT, generator=generator) * past,
+        torch.rand(rows, k, generator=generator) * 3000 * mask,
+        steps,
+        mask,
+    )
+
+
+def test_split_forward_matches_the_whole_window() -> None:
+    """The losses' forward (stored past without gradients, current token with them) gives the
+    whole window's actions, gradients and second derivatives (the outer loss's)."""
+    torch.manual_seed(0)
+    config = replace(TINY, context=5, layers=2, heads=2, dropout=0.0)
+    dt = DTVictim(make_model(OBS, ACT, config), np.zeros(OBS), np.ones(OBS), config.context, 3000.0)
+    ctx = _random_contexts(config.context, torch.Generator().manual_seed(1))
+    obs = torch.randn(3, OBS, requires_grad=True)
+
+    def whole(x: torch.Tensor) -> torch.Tensor:
+        states = torch.cat([ctx.states, x.unsqueeze(1)], dim=1) * ctx.mask.unsqueeze(-1)
+        actions = torch.cat([ctx.actions, x.new_zeros(3, 1, ACT)], dim=1)
+        with sdpa_kernel(SDPBackend.MATH):  # differentiable twice
+            return dt._model(states, actions, ctx).action_preds[:, -1]
+
+    split = dt(obs, ctx)
+    torch.testing.assert_close(split, whole(obs))
+    with torch.no_grad():  # acting: the whole window, one call
+        torch.testing.assert_close(dt(obs, ctx), split.detach())
+    (g_split,) = torch.autograd.grad(split.square().sum(), obs, create_graph=True)
+    (g_whole,) = torch.autograd.grad(whole(obs).square().sum(), obs, create_graph=True)
+    torch.testing.assert_close(g_split, g_whole)
+    assert g_split.abs().sum() > 0
+    v = torch.randn(3, OBS)
+    (h_split,) = torch.autograd.grad((g_split * v).sum(), obs)
+    (h_whole,) = torch.autograd.grad((g_whole * v).sum(), obs)
+    torch.testing.assert_close(h_split, h_whole)
+    assert h_split.abs().sum() > 0

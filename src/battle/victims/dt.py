@@ -17,6 +17,8 @@ training data had. Needs the ``dt`` extra (``pip install 'battle[dt]'``).
 
 from __future__ import annotations
 
+import functools
+import inspect
 from collections import deque
 from contextlib import nullcontext
 from pathlib import Path
@@ -40,6 +42,14 @@ from battle.victims.memory import Context, MemoryVictim
 NORMALISATION = "normalisation.safetensors"
 OLD_GPT2_BUFFERS = (".attn.bias", ".attn.masked_bias")
 """Causal-mask buffers older transformers versions saved with GPT-2 weights (ignored)."""
+
+
+@functools.cache
+def _cache_kwarg(encoder: type) -> str:
+    """The encoder's name for its key/value cache (``cache`` since transformers 5.x renamed
+    it, ``past_key_values`` before); the model output's field has the same name."""
+    params = inspect.signature(encoder.forward).parameters
+    return "cache" if "cache" in params else "past_key_values"
 
 
 def check_context(context: Any) -> int:
@@ -172,8 +182,51 @@ class DTVictim(MemoryVictim):
         # the outer loss differentiates twice (torch.func): only SDPA's math kernel can
         kernel = sdpa_kernel(SDPBackend.MATH) if torch.is_grad_enabled() else nullcontext()
         with kernel:
+            if torch.is_grad_enabled() and not any(x.requires_grad for x in context):
+                return self._predict_split(states, actions, context)
             out = self._model(states, actions, context)
         return out.action_preds[:, -1]
+
+    def _predict_split(
+        self, states: torch.Tensor, actions: torch.Tensor, context: Context
+    ) -> torch.Tensor:
+        """The current state's action, the stored past run without gradients.
+
+        Attention is causal, so the tokens before the current state's (the past steps and
+        the current return-to-go) do not depend on it: their keys and values are computed
+        once under ``no_grad`` and only the current state's token runs with gradients, a
+        third of the work of differentiating the whole window. Same numbers as the full
+        forward (tests/test_dt.py)."""
+        m, rows, steps = self.model, states.shape[0], states.shape[1]
+        time = m.embed_timestep(context.timesteps.clamp(max=self.max_ep_len - 1))
+        rtg = (context.returns_to_go / self.rtg_scale).unsqueeze(-1)
+        tokens = torch.stack(
+            (
+                m.embed_return(rtg) + time,
+                m.embed_state(states) + time,
+                m.embed_action(actions) + time,
+            ),
+            dim=2,
+        ).reshape(rows, 3 * steps, -1)
+        mask = context.mask.repeat_interleave(3, dim=1)
+        zeros = torch.zeros_like(mask, dtype=torch.long)
+        with torch.no_grad():  # the past: R_1, s_1, a_1, ..., a_{K-1}, R_K
+            past = m.encoder(
+                inputs_embeds=m.embed_ln(tokens[:, :-2]),
+                attention_mask=mask[:, :-2],
+                position_ids=zeros[:, :-2],
+                use_cache=True,
+            )
+        name = _cache_kwarg(type(m.encoder))
+        cache = {name: getattr(past, name)}
+        current = m.encoder(
+            inputs_embeds=m.embed_ln(tokens[:, -2:-1]),  # s_K
+            attention_mask=mask[:, :-1],
+            position_ids=zeros[:, -2:-1],
+            use_cache=True,
+            **cache,
+        )
+        return m.predict_action(current.last_hidden_state[:, -1])
 
     def _model(self, states: torch.Tensor, actions: torch.Tensor, context: Context) -> Any:
         return self.model(
