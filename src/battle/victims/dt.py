@@ -17,7 +17,6 @@ training data had. Needs the ``dt`` extra (``pip install 'battle[dt]'``).
 
 from __future__ import annotations
 
-import functools
 import inspect
 from collections import deque
 from contextlib import nullcontext
@@ -44,8 +43,7 @@ OLD_GPT2_BUFFERS = (".attn.bias", ".attn.masked_bias")
 """Causal-mask buffers older transformers versions saved with GPT-2 weights (ignored)."""
 
 
-@functools.cache
-def _cache_kwarg(encoder: type) -> str:
+def _cache_kwarg(encoder: Any) -> str:
     """The encoder's name for its key/value cache (``cache`` since transformers 5.x renamed
     it, ``past_key_values`` before); the model output's field has the same name."""
     params = inspect.signature(encoder.forward).parameters
@@ -217,7 +215,7 @@ class DTVictim(MemoryVictim):
                 position_ids=zeros[:, :-2],
                 use_cache=True,
             )
-        name = _cache_kwarg(type(m.encoder))
+        name = _cache_kwarg(m.encoder)
         cache = {name: getattr(past, name)}
         current = m.encoder(
             inputs_embeds=m.embed_ln(tokens[:, -2:-1]),  # s_K
