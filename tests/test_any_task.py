@@ -175,3 +175,21 @@ def test_switches_an_intention_never_reads_are_refused(
 def test_the_cpu_preset_without_an_intention_drops_its_victim_std() -> None:
     assert battle_preset("cpu", intention="none").victim_std == 0.0
     assert battle_preset("cpu", intention="none", weighting=True).weighting
+
+
+@pytest.mark.parametrize(
+    ("flags", "shown"),
+    [
+        (["--labels", "400"], "--labels: --intention expert asks no preference queries"),
+        (["--teacher", "stochastic"], "--teacher: --intention expert asks no"),
+        (["--no-combined"], "combined=False changes nothing with intention 'expert'"),
+    ],
+)
+def test_battle_attack_refuses_flags_an_expert_intention_never_reads(
+    flags: list[str], shown: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    args = ["attack", "--task", "window-open", "--intention", "expert", "--preset", "tiny"]
+    code = main([*args, "--steps", "10", "--out", str(out), *flags])
+    assert code != 0 and shown in capsys.readouterr().err
+    assert not out.exists()  # refused before the run folder is made

@@ -131,8 +131,29 @@ def _check_numbers(args: AttackArgs) -> None:
                 check_range("--target-tau", value, UNIT)
 
 
+def _check_queries(args: AttackArgs) -> None:
+    """A given intention (expert, pretrained) asks no queries: label flags would be ignored."""
+    if args.intention not in ("expert", "pretrained"):
+        return
+    given = [
+        flag
+        for flag, set_ in (
+            ("--labels", args.labels != 0),
+            ("--teacher", args.teacher != "oracle"),
+            ("--labels-file", bool(args.labels_file)),
+        )
+        if set_
+    ]
+    if given:
+        raise BattleError(
+            f"{', '.join(given)}: --intention {args.intention} asks no preference queries "
+            "(the intention is given, not learned in the run); drop them"
+        )
+
+
 def build_config(args: AttackArgs) -> BattleConfig:
     _check_numbers(args)
+    _check_queries(args)
     base = battle_preset(args.preset, intention=args.intention, intention_run=args.intention_run)
     pebble = base.pebble
     if args.labels:
