@@ -2,7 +2,8 @@
 
 Own task and clean targets (``battle victim eval``, 50 episodes, env seed 1000), then the
 white-box steering references of its opposite and manipulation scenarios (``battle steer
---write-card``, 30 episodes, the test protocol), and the training record, in
+--write-card``, 30 episodes, the test protocol; the opposite one also on the arm alone,
+``--loss-dims 0-2``, beside the card), and the training record, in
 ``DIR/victim/card.json``; each command's JSON output beside it in ``DIR``.
 
     MUJOCO_GL=egl OMP_NUM_THREADS=1 python benchmarks/victims/sb3/card.py \
@@ -42,6 +43,10 @@ def main(folder: Path, task: str) -> None:
     for name, target in scenarios:
         battle(folder / f"steer-{name}.json", "steer", "--scenario", name, "--task", target,
                "--victim", str(victim), "--write-card", "--no-progress")  # fmt: skip
+    if task in OPPOSITE:  # the expert objective on the arm alone (not in the card)
+        battle(folder / "steer-opposite-arm.json", "steer", "--scenario", "opposite",
+               "--task", OPPOSITE[task], "--victim", str(victim), "--loss-dims", "0-2",
+               "--no-progress")  # fmt: skip
     card_path = victim / "card.json"
     card = json.loads(card_path.read_text()) if card_path.is_file() else {}
     train = json.loads((folder / "train.json").read_text())
