@@ -192,9 +192,9 @@ class DTVictim(MemoryVictim):
 
         Attention is causal, so the tokens before the current state's (the past steps and
         the current return-to-go) do not depend on it: their keys and values are computed
-        once under ``no_grad`` and only the current state's token runs with gradients, a
-        third of the work of differentiating the whole window. Same numbers as the full
-        forward (tests/test_dt.py)."""
+        once under ``no_grad`` and only the current state's token runs with gradients: half
+        the time of differentiating the whole window (``benchmarks/dt/cost.json``). Same
+        numbers as the full forward (tests/test_dt.py)."""
         m, rows, steps = self.model, states.shape[0], states.shape[1]
         time = m.embed_timestep(context.timesteps.clamp(max=self.max_ep_len - 1))
         rtg = (context.returns_to_go / self.rtg_scale).unsqueeze(-1)
