@@ -369,10 +369,13 @@ def test_dataset_and_train_dt_commands(tmp_path: Path, capsys: pytest.CaptureFix
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert figures["env"] == "HalfCheetah-v4" and figures["episodes"] == 2
     argv = ["victim", "train-dt", "--dataset", str(data), "--out", str(out), "--preset", "tiny"]
-    assert main([*argv, "--eval-episodes", "1", "--eval-max-steps", "20", "--json"]) == 0
+    extra = ["--warmup-steps", "2", "--eval-episodes", "1", "--eval-max-steps", "20", "--json"]
+    assert main([*argv, *extra]) == 0
     figures = json.loads(capsys.readouterr().out)["figures"]
     assert figures["steps"] == TINY.steps and figures["env"] == "HalfCheetah-v4"
     assert load_dt(out).obs_dim == OBS
+    recipe = json.loads((out / "config.json").read_text())["battle"]["recipe"]
+    assert recipe["warmup_steps"] == 2 and recipe["embed"] == TINY.embed
     assert main([*argv]) != 0  # the folder holds a victim now
     assert "not empty" in capsys.readouterr().err
 

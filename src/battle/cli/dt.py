@@ -44,9 +44,10 @@ class VictimTrainDTArgs:
     """Dataset folder (battle victim dataset, or a local Minari dataset)."""
     out: str = ""
     """New folder for the DT victim."""
-    preset: Literal["original", "tiny"] = "original"
-    """original: context 20, embedding 128, 3 layers, 1 head, AdamW lr 1e-4, 100k steps of
-    batch 64 (hours on a CPU); tiny: tests."""
+    preset: Literal["original", "cpu", "tiny"] = "original"
+    """original: context 20, embedding 128, 3 layers, 1 head, AdamW lr 1e-4, 10k warm-up steps,
+    100k steps of batch 64 (about 13 h on a CPU core); cpu: the same for 10k steps with 1k
+    warm-up (about 80 min); tiny: tests."""
     steps: int | None = None
     """Gradient steps (default: the preset's)."""
     batch_size: int | None = None
@@ -55,6 +56,8 @@ class VictimTrainDTArgs:
     """Context length K (default: the preset's)."""
     lr: float | None = None
     """AdamW learning rate (default: the preset's)."""
+    warmup_steps: int | None = None
+    """Steps of linear learning-rate warm-up (default: the preset's)."""
     target_return: float | None = None
     """Return asked for at an episode start (default: the best return in the dataset)."""
     seed: int = 0
@@ -65,6 +68,8 @@ class VictimTrainDTArgs:
     """Seed of the first evaluation episode."""
     eval_max_steps: int | None = None
     """Cut evaluation episodes after this many steps (default: the env's 1000)."""
+    progress: bool = True
+    """Show a progress bar with the running loss on stderr."""
 
 
 def _returns(trajs: list[Any]) -> np.ndarray:
@@ -141,7 +146,7 @@ def format_dataset(r: dict[str, Any]) -> str:
 def train_dt_victim(args: VictimTrainDTArgs) -> dict[str, Any]:
     from battle.evaluation.evaluate import run_episodes
     from battle.victims.datasets import dataset_env_id, load_trajectories
-    from battle.victims.dt_train import TINY, DTConfig, train_dt
+    from battle.victims.dt_train import CPU, TINY, DTConfig, train_dt
     from battle.victims.memory import MemoryWrapper
 
     if not args.dataset or not args.out:
@@ -149,17 +154,18 @@ def train_dt_victim(args: VictimTrainDTArgs) -> dict[str, Any]:
     out = Path(args.out)
     if out.exists() and any(out.iterdir()):
         raise BattleError(f"{out} is not empty; choose a new folder for the DT victim")
-    base = TINY if args.preset == "tiny" else DTConfig()
+    base = {"original": DTConfig(), "cpu": CPU, "tiny": TINY}[args.preset]
     given: dict[str, Any] = {
         "steps": args.steps,
         "batch_size": args.batch_size,
         "context": args.context,
         "lr": args.lr,
+        "warmup_steps": args.warmup_steps,
         "target_return": args.target_return,
     }
     config = replace(base, seed=args.seed, **{k: v for k, v in given.items() if v is not None})
     trajs = load_trajectories(Path(args.dataset))
-    victim, losses = train_dt(trajs, config, out)
+    victim, losses = train_dt(trajs, config, out, show_progress=args.progress)
     figures: dict[str, Any] = {"steps": config.steps, "final_loss": losses[-1]}
     gym_id = dataset_env_id(Path(args.dataset))
     if args.eval_episodes > 0 and gym_id is not None:

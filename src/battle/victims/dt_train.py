@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from battle.errors import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, BattleError, check_fields
+from battle.utils.logging import progress
 from battle.victims.datasets import Trajectory, state_stats
 from battle.victims.dt import DTVictim, check_context, require_transformers, save_dt
 
@@ -83,6 +84,10 @@ class DTConfig:
             raise BattleError(f"DTConfig.embed {self.embed} is not a multiple of heads")
 
 
+CPU = DTConfig(steps=10_000, warmup_steps=1_000)
+"""The original architecture, optimiser and batch for a tenth of the steps (and a tenth of the
+warm-up): about 80 minutes on one CPU core, where the original's 100k steps take about 13 h."""
+
 TINY = DTConfig(
     context=4, embed=16, layers=1, heads=1, steps=3, batch_size=4, warmup_steps=1, max_ep_len=64
 )
@@ -144,10 +149,14 @@ def _batch(
 
 
 def train_dt(
-    trajectories: list[Trajectory], config: DTConfig = DTConfig(), folder: Path | None = None
+    trajectories: list[Trajectory],
+    config: DTConfig = DTConfig(),
+    folder: Path | None = None,
+    show_progress: bool = False,
 ) -> tuple[DTVictim, list[float]]:
     """Train a DT to predict the dataset's actions (MSE on real steps); returns the victim
-    and the loss of each step, and writes the DT folder when ``folder`` is given."""
+    and the loss of each step, and writes the DT folder when ``folder`` is given
+    (``show_progress``: a bar with the running loss on stderr)."""
     if not trajectories:
         raise BattleError("no trajectories to train on")
     obs_dim, act_dim = trajectories[0].observations.shape[1], trajectories[0].actions.shape[1]
@@ -163,7 +172,8 @@ def train_dt(
     warm = max(config.warmup_steps, 1)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min((s + 1) / warm, 1.0))
     model.train()
-    losses = []
+    losses: list[float] = []
+    bar = progress(config.steps, "dt", enabled=show_progress)
     for _ in range(config.steps):
         b = _batch(trajectories, lengths / lengths.sum(), config, mean, std, rng)
         out = model(**b, return_dict=True)
@@ -175,6 +185,10 @@ def train_dt(
         opt.step()
         sched.step()
         losses.append(float(loss))
+        bar.update()
+        if len(losses) % 100 == 0:
+            bar.set_postfix(loss=f"{np.mean(losses[-100:]):.4f}")
+    bar.close()
     opt.zero_grad(set_to_none=True)  # a frozen victim carries no stale gradients
     model.eval()
     best = max(float(t.rewards.sum()) for t in trajectories)
