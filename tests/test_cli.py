@@ -136,7 +136,8 @@ def test_pbrl_tiny_writes_plots_and_json(
 def test_defaults_are_the_cpu_recipe_and_the_reported_test_protocol(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from battle.cli.attack import AttackArgs, EvalRunArgs
+    from battle.cli.attack import AttackArgs
+    from battle.cli.evaluate import EvalRunArgs
     from battle.cli.pbrl import PbrlArgs
 
     assert AttackArgs().preset == PbrlArgs().preset == "cpu"

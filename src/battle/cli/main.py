@@ -90,10 +90,11 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command("pbrl", _CLI + "pbrl:PbrlArgs", _CLI + "pbrl:pbrl", _CLI + "pbrl:format_pbrl"),
     Command(
-        "attack", _CLI + "attack:AttackArgs", _CLI + "attack:attack", _CLI + "attack:format_report"
+        "attack", _CLI + "attack:AttackArgs", _CLI + "attack:attack",
+        _CLI + "evaluate:format_report",
     ),
     Command(
-        "eval", _CLI + "attack:EvalRunArgs", _CLI + "attack:eval_run",
+        "eval", _CLI + "evaluate:EvalRunArgs", _CLI + "evaluate:eval_run",
         "battle.cli.main:format_eval_run", ("run",),
     ),
     Command(
@@ -295,13 +296,13 @@ def format_export(r: dict[str, Any]) -> str:
 
 
 def format_eval_run(r: dict[str, Any]) -> str:
-    from battle.cli.attack import format_report
+    from battle.cli.evaluate import format_report
 
     return str(format_report(r, "attack"))
 
 
 def format_demo(r: dict[str, Any]) -> str:
-    from battle.cli.attack import format_report
+    from battle.cli.evaluate import format_report
 
     return str(format_report(r, "BATTLE demo"))
 
