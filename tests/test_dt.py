@@ -354,7 +354,9 @@ def test_locomotion_scenarios() -> None:
 # -- the commands -----------------------------------------------------------------------
 
 
-def test_dataset_and_train_dt_commands(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_dataset_and_train_dt_commands(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
     import json
 
     from battle.agents.networks import TanhGaussianActor
@@ -363,7 +365,8 @@ def test_dataset_and_train_dt_commands(tmp_path: Path, capsys: pytest.CaptureFix
 
     torch.manual_seed(0)
     save_victim_actor(tmp_path / "sac", TanhGaussianActor(OBS, ACT, (16,)), "halfcheetah", 0)
-    data, out = tmp_path / "data", tmp_path / "dt"
+    monkeypatch.chdir(tmp_path)  # relative folders, as a user types them
+    data, out = Path("runs/data"), Path("runs/dt")
     argv = ["victim", "dataset", "--victim", str(tmp_path / "sac"), "--out", str(data)]
     assert main([*argv, "--episodes", "2", "--max-steps", "10", "--json"]) == 0
     figures = json.loads(capsys.readouterr().out)["figures"]

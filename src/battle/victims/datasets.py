@@ -156,7 +156,9 @@ def collect_dataset(
     family = env.spec.id.split("-")[0] if env.spec is not None else ""
     scores = D4RL_SCORES.get(family)
     folder.parent.mkdir(parents=True, exist_ok=True)
-    work = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    # absolute: Minari joins its data path with a file name built from it, so a relative
+    # path would be doubled
+    work = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent.absolute()))
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
