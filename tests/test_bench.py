@@ -46,6 +46,17 @@ def test_bench_table_and_schedule(capsys: pytest.CaptureFixture[str]) -> None:
     assert bare_mlp([8, 16, 1], 4, True) > 0
 
 
+def test_bench_applies_overrides(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["bench", "--preset", "tiny", "--iterations", "8", "--blocks", "1", "--no-peer"]
+    argv += ["--thread-counts", "1", "--json"]
+    assert main([*argv, "--override", "adversary_batch=8 inner_every=4"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["override"] == "adversary_batch=8 inner_every=4"
+    assert out["threads"]["1"]["phases"]["inner"]["ms"] > 0
+    assert main([*argv, "--override", "no_such_field=1"]) == 2
+    assert "no_such_field" in capsys.readouterr().err
+
+
 def test_bench_refuses_bad_settings(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(BattleError):
         BenchConfig(threads=(0,))

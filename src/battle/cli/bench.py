@@ -36,6 +36,9 @@ class BenchArgs:
     """Zoo name or victim folder; empty: the scenario's zoo victim."""
     labels: int = 0
     """Label budget (sets the query rounds amortised); 0 keeps the preset's."""
+    override: str = ""
+    """Field overrides of the preset, applied last, as for battle attack: space-separated
+    path=value pairs, e.g. 'inner_every=100 adversary_batch=64' (recorded in the output)."""
 
 
 def run_bench(args: BenchArgs) -> dict[str, Any]:
@@ -58,6 +61,7 @@ def run_bench(args: BenchArgs) -> dict[str, Any]:
         args.seed,
         args.victim,
         args.labels,
+        args.override,
     )
     return bench(config)
 

@@ -36,6 +36,7 @@ from battle.attacks.config import battle_preset
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.experiments.bench_ops import Peer, bare_phases, schedule, scheduled_phases, timed_ms
+from battle.utils.overrides import apply_overrides
 from battle.utils.threads import set_threads
 
 LOOP = ("env_step", "act", "observe", "intention_sac", "target_track")
@@ -70,6 +71,8 @@ class BenchConfig:
     """Zoo name or victim folder; empty: the scenario's."""
     labels: int = 0
     """Label budget (it sets the query rounds amortised); 0: the preset's."""
+    override: str = ""
+    """Field overrides of the preset (``path=value`` pairs, as ``battle attack --override``)."""
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.blocks < 1 or self.warm_slice < 0:
@@ -170,7 +173,7 @@ def warm_up(run: BattleRun, loop: Loop, slice_steps: int) -> None:
 
 def bench(config: BenchConfig) -> dict[str, Any]:
     """Time the attack iteration by phase, its bare operations and the peer, per thread count."""
-    cfg = battle_preset(config.preset)
+    cfg = apply_overrides(battle_preset(config.preset), config.override)
     labels = config.labels or cfg.pebble.max_feedback
     pebble = replace(cfg.pebble, seed=config.seed, device="cpu", max_feedback=labels)
     cfg = replace(cfg, pebble=pebble)
@@ -211,6 +214,7 @@ def bench(config: BenchConfig) -> dict[str, Any]:
     set_threads(config.threads[0])
     return {
         "preset": config.preset,
+        "override": config.override,
         "scenario": config.scenario,
         "task": config.task,
         "iterations": per_block * config.blocks,
