@@ -47,7 +47,7 @@ class VictimTrainDTArgs:
     preset: Literal["original", "cpu", "tiny"] = "original"
     """original: context 20, embedding 128, 3 layers, 1 head, AdamW lr 1e-4, 10k warm-up steps,
     100k steps of batch 64 (about 13 h on a CPU core); cpu: the same for 10k steps with 1k
-    warm-up (about 80 min); tiny: tests."""
+    warm-up (70 min measured on one core); tiny: tests."""
     steps: int | None = None
     """Gradient steps (default: the preset's)."""
     batch_size: int | None = None

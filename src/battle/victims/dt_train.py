@@ -86,7 +86,8 @@ class DTConfig:
 
 CPU = DTConfig(steps=10_000, warmup_steps=1_000)
 """The original architecture, optimiser and batch for a tenth of the steps (and a tenth of the
-warm-up): about 80 minutes on one CPU core, where the original's 100k steps take about 13 h."""
+warm-up): 70 minutes measured on one CPU core beside another job, where the original's 100k
+steps take about 13 h."""
 
 TINY = DTConfig(
     context=4, embed=16, layers=1, heads=1, steps=3, batch_size=4, warmup_steps=1, max_ep_len=64
