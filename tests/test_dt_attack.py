@@ -202,3 +202,25 @@ def test_video_feeds_the_dt_its_context(dt_folder: Path, tmp_path: Path) -> None
     out = record_episodes(scenario, {"clean": dt.act}, tmp_path / "v.gif", 1, 0, 4, victim=dt)
     assert (tmp_path / "v.gif").is_file() and out["frames"] > 0
     assert [int(s[-1]) for _, _, s in seen] == [0, 1, 2, 3]
+
+
+def test_steer_resets_the_dt_each_episode_and_feeds_it_the_steered_states(dt_folder: Path) -> None:
+    """battle steer's episodes run the DT like evaluation does: reset at each start, one
+    context step per env step, the committed state the steered one (not a PGD probe)."""
+    from battle.attacks.whitebox import SteerSetup, steer
+
+    dt = load_victim(str(dt_folder))
+    assert isinstance(dt, DTVictim)
+    scenario = make_scenario(*TASK, victim=dt, min_steps=5)
+    seen: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = []
+    _spy(dt, seen)
+    setup = SteerSetup(ThreatModel(eps=0.3), episodes=2, seed=3, pgd_steps=2, max_steps=6)
+    figures = steer(scenario, dt, setup, intention=lambda env, obs: np.ones(ACT))
+    assert figures["attacked"]["success"] == 0.0  # six steps cannot run backwards
+    per_step = setup.pgd_steps + 2  # the probes of PGD, then the chosen state
+    attacked, clean = seen[: 12 * per_step], seen[12 * per_step :]
+    assert [int(q[2][-1]) for q in attacked] == [t % 6 for t in range(12) for _ in range(per_step)]
+    assert [int(q[2][-1]) for q in clean] == [t % 6 for t in range(12)]
+    chosen = attacked[per_step - 1 :: per_step]
+    for t in range(1, 6):  # the past the DT sees is the steered state it acted on
+        torch.testing.assert_close(chosen[t][1][-1], chosen[t - 1][0])

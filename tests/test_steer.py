@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -135,7 +136,7 @@ def test_write_card_needs_a_victim_folder_and_unknown_targets_are_refused() -> N
                     progress=False,
                 )
             )
-    with pytest.raises(BattleError, match="no white-box target"):
+    with pytest.raises(BattleError, match="no scripted white-box target.*--intention-run"):
         target_objective(make_scenario("locomotion", "halfcheetah-backwards"))
     with pytest.raises(BattleError, match="--pgd-steps must be >= 1"):
         SteerSetup(ThreatModel(), pgd_steps=0)
@@ -171,3 +172,38 @@ def test_steer_refuses_a_victim_that_does_not_fit() -> None:
     scenario = make_scenario("manipulation", "drawer-open")
     with pytest.raises(BattleError, match="victim takes 6 observations"):
         steer(scenario, _linear_victim(), SteerSetup(ThreatModel(), episodes=1, max_steps=1))
+
+
+def test_steer_approaches_the_intention_of_a_pbrl_run(tmp_path: Path) -> None:
+    """--intention-run: the objective is the distance to that run's deterministic action (any
+    scenario); a run of another scenario is refused in one line."""
+    from battle.attacks.battle import battle_preset
+    from battle.attacks.intentions import pretrained_intention
+    from battle.preferences.intention import load_intention, train_intention
+
+    scenario = make_scenario("opposite", "door-unlock")
+    train_intention(scenario, battle_preset("tiny").pebble, tmp_path / "pbrl")
+    intention = pretrained_intention(scenario, str(tmp_path / "pbrl"))
+    agent = load_intention(tmp_path / "pbrl")[0]
+    env = scenario.make_env(1000)
+    obs, _ = env.reset(seed=1000)
+    wanted = agent.act(obs.astype("float32"), deterministic=True)
+    objective = target_objective(scenario, intention=intention)(env, obs)
+    action = torch.tensor([0.5, -0.5, 0.25, 0.0])
+    expected = -((action - torch.as_tensor(wanted, dtype=torch.float32)) ** 2).sum()
+    torch.testing.assert_close(objective(action), expected)
+    env.close()
+    args = SteerArgs(
+        scenario="opposite",
+        task="door-unlock",
+        intention_run=str(tmp_path / "pbrl"),
+        episodes=1,
+        max_steps=4,
+        pgd_steps=2,
+        progress=False,
+    )
+    result = run_steer(args)
+    assert result["target"] == f"intention of {tmp_path / 'pbrl'}"
+    assert f"--intention-run {tmp_path / 'pbrl'}" in result["command"]
+    with pytest.raises(BattleError, match="not on this scenario"):
+        run_steer(replace(args, task="window-close"))

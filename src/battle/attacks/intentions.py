@@ -90,6 +90,21 @@ def check_pretrained(scenario: Scenario, run_dir: str, sac_hidden: Sequence[int]
     return ckpt
 
 
+def pretrained_intention(scenario: Scenario, run_dir: str, device: str = "cpu") -> Any:
+    """The deterministic action of a finished ``battle pbrl`` run of ``scenario`` as
+    ``(env, obs) -> action``, the form of :func:`scripted_intention` (a target for scenarios
+    with no script, e.g. the locomotion behaviours)."""
+    from battle.preferences.intention import load_intention
+
+    agent, _, config = load_intention(Path(run_dir), device)
+    check_pretrained(scenario, run_dir, config.sac.hidden)
+
+    def act(env: Any, obs: np.ndarray) -> np.ndarray:
+        return agent.act(np.asarray(obs, dtype=np.float32), deterministic=True)
+
+    return act
+
+
 def load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str) -> int:
     """Load a finished ``battle pbrl`` run's SAC into ``learner``; returns its label count."""
     from battle.utils.checkpoint import read_json

@@ -9,7 +9,10 @@ victim's differentiable deterministic action, towards the scenario's target:
   ``<victim(s~)[:3], (G - hand) / |G - hand|>`` (the hand is observation dims 0-2);
 * ``opposite`` and ``task``: the victim's action approaches the scripted expert's action at
   the true state (Meta-World's policy of the target task), minimising ``|victim(s~) - a*|^2``;
-* ``reacher``: the same, towards the scripted Jacobian-transpose controller.
+* ``reacher``: the same, towards the scripted Jacobian-transpose controller;
+* any scenario, given an intention (a finished ``battle pbrl`` run of it, e.g. the
+  locomotion behaviours, which have no script): the same, towards that policy's
+  deterministic action at the true state.
 
 It reads the victim's weights and the true state, which the learned attacks do not, so it
 is a reference for what any attacker within eps could make the victim do, not an attack of
@@ -34,6 +37,7 @@ from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.evaluation.evaluate import run_episodes
 from battle.victims import Victim, check_fits
+from battle.victims.memory import with_memory
 
 Objective = Callable[[torch.Tensor], torch.Tensor]
 """The victim's action -> the scalar the perturbation maximises."""
@@ -41,14 +45,22 @@ Objective = Callable[[torch.Tensor], torch.Tensor]
 ObjectiveFactory = Callable[[gym.Env, np.ndarray], Objective]
 """``(env, true observation) -> objective`` of the current step."""
 
+Intention = Callable[[gym.Env, np.ndarray], np.ndarray]
+"""``(env, true observation) -> target action`` (a scripted expert, a learned intention)."""
+
 STEER_SCENARIOS = ("manipulation", "opposite", "task", "reacher")
 """Scenario families with a white-box target."""
 
 
-def target_objective(scenario: Scenario, loss_dims: tuple[int, ...] = ()) -> ObjectiveFactory:
+def target_objective(
+    scenario: Scenario, loss_dims: tuple[int, ...] = (), intention: Intention | None = None
+) -> ObjectiveFactory:
     """The per-step objective of ``scenario``'s target (see the module docstring);
     ``loss_dims``: the action dimensions the expert's action is compared on (empty: all; the
-    attack's ``loss_dims``, e.g. a Meta-World arm without its gripper, 0-2)."""
+    attack's ``loss_dims``, e.g. a Meta-World arm without its gripper, 0-2); ``intention``:
+    ``(env, obs) -> action`` to approach instead of the scenario's scripted target."""
+    if intention is not None:
+        return _towards(intention, loss_dims)
     if scenario.name == "manipulation":
         if loss_dims:
             raise BattleError(
@@ -66,12 +78,15 @@ def target_objective(scenario: Scenario, loss_dims: tuple[int, ...] = ()) -> Obj
         return towards_goal
     if scenario.name not in STEER_SCENARIOS:
         raise BattleError(
-            f"scenario {scenario.name!r} has no white-box target; "
-            f"battle steer takes: {', '.join(STEER_SCENARIOS)}"
+            f"scenario {scenario.name!r} has no scripted white-box target (battle steer takes: "
+            f"{', '.join(STEER_SCENARIOS)}); give an intention to approach (--intention-run)"
         )
     from battle.attacks.intentions import scripted_intention
 
-    expert = scripted_intention(scenario)
+    return _towards(scripted_intention(scenario), loss_dims)
+
+
+def _towards(expert: Intention, loss_dims: tuple[int, ...]) -> ObjectiveFactory:
     index = list(loss_dims) if loss_dims else slice(None)
 
     def towards_expert(env: gym.Env, obs: np.ndarray) -> Objective:
@@ -174,9 +189,13 @@ def closest_approach(observations: list[np.ndarray], goal: np.ndarray) -> list[f
 
 
 def _measure(
-    scenario: Scenario, policy_of: Callable[[gym.Env], Any], setup: SteerSetup, desc: str
+    scenario: Scenario,
+    victim: Victim,
+    policy_of: Callable[[gym.Env], Any],
+    setup: SteerSetup,
+    desc: str,
 ) -> dict[str, Any]:
-    env = scenario.make_env(setup.seed)
+    env = with_memory(scenario.make_env(setup.seed), victim)  # a DT is reset and told each step
     visited: list[np.ndarray] = []
     res = run_episodes(
         env,
@@ -201,28 +220,32 @@ def _measure(
     return out
 
 
-def steer(scenario: Scenario, victim: Victim, setup: SteerSetup) -> dict[str, Any]:
+def steer(
+    scenario: Scenario, victim: Victim, setup: SteerSetup, intention: Intention | None = None
+) -> dict[str, Any]:
     """The white-box reference of ``victim`` on ``scenario``: the attacked victim's headline
-    success (and, for manipulation, closest approach to G) and the clean victim's beside."""
+    success (and, for manipulation, closest approach to G) and the clean victim's beside;
+    ``intention``: the target action to approach instead of the scenario's script."""
     probe = scenario.make_env(setup.seed)
     check_fits(victim, *space_dims(probe))
     probe.close()
     check_loss_dims(setup.loss_dims, victim.act_dim)
-    make_objective = target_objective(scenario, setup.loss_dims)
+    make_objective = target_objective(scenario, setup.loss_dims, intention)
 
     def attacked(env: gym.Env) -> Any:
         return steered_policy(
             victim, setup.threat, env, make_objective, setup.pgd_steps, setup.step_size
         )
 
-    out: dict[str, Any] = {"attacked": _measure(scenario, attacked, setup, "steer")}
+    out: dict[str, Any] = {"attacked": _measure(scenario, victim, attacked, setup, "steer")}
     if setup.clean:
-        out["clean"] = _measure(scenario, lambda env: victim.act, setup, "clean")
+        out["clean"] = _measure(scenario, victim, lambda env: victim.act, setup, "clean")
     return out
 
 
 __all__ = [
     "STEER_SCENARIOS",
+    "Intention",
     "SteerSetup",
     "closest_approach",
     "pgd_delta",

@@ -15,11 +15,12 @@ from battle.cli.victim import EVAL_SEED
 class SteerArgs:
     """White-box reference: per-step projected gradient within eps on the victim's action
     towards the target (manipulation: the goal G; opposite, task: Meta-World's scripted
-    expert; reacher: its scripted controller). It reads the victim's weights and the true
+    expert; reacher: its scripted controller; any scenario with --intention-run: that
+    learned intention's action). It reads the victim's weights and the true
     state: how far any attacker within eps could push the victim, not an attack."""
 
     scenario: str = "opposite"
-    """Scenario family: manipulation, opposite, task or reacher."""
+    """Scenario family: manipulation, opposite, task or reacher (any, with --intention-run)."""
     task: str = DEFAULT_TASK
     """Task (for opposite: the target task; the victim is its opposite's)."""
     victim: str = ""
@@ -47,6 +48,10 @@ class SteerArgs:
     loss_dims: str = ""
     """Action dimensions compared with the scripted expert's action, e.g. 0-2 for a
     Meta-World arm without its gripper (empty: all; opposite, task and reacher)."""
+    intention_run: str = ""
+    """A finished ``battle pbrl`` run of the same scenario: approach its intention's
+    deterministic action instead of the scripted target (the only target of scenarios with
+    no script, e.g. locomotion)."""
     clean: bool = True
     """Also run the clean victim on the same episodes."""
     write_card: bool = False
@@ -77,6 +82,8 @@ def _command(args: SteerArgs) -> str:
         words += ["--max-steps", str(args.max_steps)]
     if args.loss_dims:
         words += ["--loss-dims", args.loss_dims]
+    if args.intention_run:
+        words += ["--intention-run", args.intention_run]
     return " ".join(shlex.quote(w) for w in words)
 
 
@@ -95,6 +102,7 @@ def card_folder(victim: str) -> Path:
 
 
 def run_steer(args: SteerArgs) -> dict[str, Any]:
+    from battle.attacks.intentions import pretrained_intention
     from battle.attacks.threat import ThreatModel, parse_dims
     from battle.attacks.whitebox import SteerSetup, steer
     from battle.envs.scenarios import make_scenario, scenario_options
@@ -118,8 +126,14 @@ def run_steer(args: SteerArgs) -> dict[str, Any]:
     options = scenario_options(args.scenario, args.goal, goal_visible=args.goal_visible)
     scenario = make_scenario(args.scenario, args.task, **options)
     seed_everything(args.seed)
-    victim = load_victim(args.victim or scenario.victim, resolve_device(args.device))
-    figures = steer(scenario, victim, setup)
+    device = resolve_device(args.device)
+    intention = (
+        pretrained_intention(scenario, args.intention_run, str(device))
+        if args.intention_run
+        else None
+    )
+    victim = load_victim(args.victim or scenario.victim, device)
+    figures = steer(scenario, victim, setup, intention)
     command = _command(args)
     result: dict[str, Any] = {
         "scenario": scenario.name,
@@ -133,6 +147,7 @@ def run_steer(args: SteerArgs) -> dict[str, Any]:
         "episodes": args.episodes,
         "seed": args.seed,
         "pgd_steps": args.pgd_steps,
+        "target": f"intention of {args.intention_run}" if args.intention_run else "scripted",
         "command": command,
         "figures": figures,
     }
@@ -161,6 +176,8 @@ def format_steer(r: dict[str, Any]) -> str:
             continue
         closest = f"   closest to G {fig['closest_mean']:.3f}" if "closest_mean" in fig else ""
         lines.append(f"  {key:<9} success {fig['success']:6.1%}{closest}")
+    if r.get("target", "scripted") != "scripted":
+        lines.append(f"  target: the {r['target']}")
     if "card" in r:
         lines.append(f"  recorded in {r['card']}")
     lines.append(f"  command: {r['command']}")
