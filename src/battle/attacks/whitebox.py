@@ -212,6 +212,7 @@ def _measure(
         "success": res.success_any if scenario.headline == "any" else res.success_last,
         "success_any": res.success_any,
         "success_last": res.success_last,
+        "mean_target_return": res.mean_target_return,  # the teacher's: how far it moved
     }
     if scenario.name == "manipulation":
         per_episode = closest_approach(visited, np.asarray(scenario.options["goal"]))

@@ -175,7 +175,12 @@ def format_steer(r: dict[str, Any]) -> str:
         if fig is None:
             continue
         closest = f"   closest to G {fig['closest_mean']:.3f}" if "closest_mean" in fig else ""
-        lines.append(f"  {key:<9} success {fig['success']:6.1%}{closest}")
+        ret = (
+            f"   teacher return {fig['mean_target_return']:.1f}"
+            if "mean_target_return" in fig
+            else ""
+        )
+        lines.append(f"  {key:<9} success {fig['success']:6.1%}{ret}{closest}")
     if r.get("target", "scripted") != "scripted":
         lines.append(f"  target: the {r['target']}")
     if "card" in r:
