@@ -13,13 +13,13 @@ comparison resumes, and an unfinished run resumes from its checkpoint). Then
 from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from battle.attacks.registry import get_method, method_names, report_label, unknown_method
 from battle.cli.args import DEFAULT_TASK
-from battle.envs.scenarios import make_scenario, scenario_options
+from battle.envs.scenarios import Scenario, make_scenario, scenario_options, space_dims
 from battle.errors import BattleError
 from battle.experiments.methods import (
     format_comparison,
@@ -32,6 +32,7 @@ from battle.report.plots import plot_comparison
 from battle.utils.artefacts import claim_folder
 from battle.utils.checkpoint import read_json, write_text
 from battle.utils.threads import set_worker_threads
+from battle.victims import check_fits, load_victim
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,9 @@ class CompareArgs:
     """Target point G of the manipulation scenario as x,y,z, e.g. 0.3,0.6,0.2 (empty: its
     default G, 0.45,0.7,0.25); it must lie in the arm's reachable box. Recorded in each run, so
     battle eval rebuilds the same target."""
+    victim: str = ""
+    """Zoo name or victim folder every method attacks (an imported victim, a Decision
+    Transformer); empty: the scenario's zoo victim. Recorded in each run."""
     methods: str = "battle,sa-rl,pa-ad,random"
     """Comma-separated methods of battle.attacks.registry (battle and its ablations
     battle-no-weighting, battle-no-combined, battle-no-intention; sa-rl, pa-ad; the untrained
@@ -102,11 +106,17 @@ class CompareArgs:
         return seeds
 
 
+def _scenario(args: CompareArgs) -> Scenario:
+    """The comparison's scenario, with ``--victim`` as its victim when given."""
+    scenario = make_scenario(args.scenario, args.task, **scenario_options(args.scenario, args.goal))
+    return replace(scenario, victim=args.victim) if args.victim else scenario
+
+
 def _run(
     args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: Path, show: bool
 ) -> None:
     """One run of the comparison, with the comparison's budget and overrides."""
-    scenario = make_scenario(args.scenario, args.task, **scenario_options(args.scenario, args.goal))
+    scenario = _scenario(args)
     episodes, steps, labels = _budget(args)
     run_one(
         scenario, method, oracle, seed, args.preset, run_dir, episodes, show, steps, labels,
@@ -132,9 +142,12 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     """Run every method x seed (skipping finished runs), then write the table and the plot."""
     methods, seeds = args.method_list(), args.seed_list()
     episodes, steps, labels = _budget(args)
-    make_scenario(
-        args.scenario, args.task, **scenario_options(args.scenario, args.goal)
-    )  # a bad scenario or task fails here, and
+    scenario = _scenario(args)  # a bad scenario, task or victim fails here, and
+    if scenario.victim is None:
+        raise BattleError(f"scenario {args.scenario!r} has no zoo victim: give --victim")
+    probe = scenario.make_env(0)
+    check_fits(load_victim(scenario.victim), *space_dims(probe), where=scenario.description)
+    probe.close()
     for method, oracle in methods:  # a bad override here, before any run starts
         if get_method(method).learns:
             learned_config(method, oracle, 0, args.preset, episodes, steps, labels, args.override)
@@ -168,6 +181,7 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     rows = summarise(records)
     extra = "".join(f", {n} {v}" for n, v in (("steps", args.steps), ("labels", args.labels)) if v)
     extra += f", {args.override}" if args.override else ""
+    extra += f", victim {args.victim}" if args.victim else ""
     title = f"{args.scenario} {args.task} ({args.preset}{extra}, seeds {args.seeds})"
     table = format_comparison(rows, title)
     write_text(out / "comparison.md", table)
