@@ -229,17 +229,20 @@ def test_steer_resets_the_dt_each_episode_and_feeds_it_the_steered_states(dt_fol
 def test_compare_runs_every_method_against_the_given_victim(
     dt_folder: Path, tmp_path: Path
 ) -> None:
-    """battle compare --victim: the baselines attack a DT (locomotion has no zoo victim, so
-    without --victim it is refused before any run; a victim of other sizes too)."""
+    """battle compare --victim --eps: the baselines attack a DT within that budget (locomotion
+    has no zoo victim, so without --victim it is refused before any run; a victim of other
+    sizes too)."""
     out = tmp_path / "compare"
     argv = ["compare", "--scenario", "locomotion", "--task", "halfcheetah-backwards"]
     tail = ["--seeds", "0", "--preset", "tiny", "--episodes", "1", "--out", str(out)]
-    code = main([*argv, "--victim", str(dt_folder), "--methods", "random,sa-rl:oracle", *tail])
+    methods = ["--methods", "random,sa-rl:oracle", "--eps", "0.5"]
+    code = main([*argv, "--victim", str(dt_folder), *methods, *tail])
     assert code == 0
     for run in ("random-seed0", "sa-rl-oracle-seed0"):
         scenario = json.loads((out / run / "scenario.json").read_text())
         assert scenario["victim"] == str(dt_folder.resolve())
-    assert f"victim {dt_folder}" in (out / "comparison.md").read_text()
+        assert json.loads((out / run / "result.json").read_text())["eps"] == 0.5
+    assert f"eps 0.5, victim {dt_folder}" in (out / "comparison.md").read_text()
     with pytest.raises(BattleError, match="no zoo victim: give --victim"):
         from battle.cli.compare import CompareArgs, compare
 

@@ -73,6 +73,9 @@ class CompareArgs:
     """Env steps of every learned method; 0 keeps the preset's (the replay grows with them)."""
     labels: int = 0
     """Label budget of every learned method (preference methods); 0 keeps the preset's."""
+    eps: float = 0.0
+    """L-inf budget of every method's threat model on raw observations; 0 keeps the
+    presets' (0.1)."""
     override: str = ""
     """Field overrides of every learned method's preset, applied last: space-separated
     path=value pairs, e.g. 'pebble.sac.actor_lr=3e-4' (each path must exist in every learned
@@ -120,7 +123,7 @@ def _run(
     episodes, steps, labels = _budget(args)
     run_one(
         scenario, method, oracle, seed, args.preset, run_dir, episodes, show, steps, labels,
-        args.override,
+        args.override, args.eps or None,
     )  # fmt: skip
 
 
@@ -133,8 +136,8 @@ def _one_job(args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: s
 
 def _budget(args: CompareArgs) -> tuple[int, int, int]:
     """Evaluation episodes, env steps and labels of every run (0: each preset's)."""
-    if min(args.episodes, args.steps, args.labels) < 0:
-        raise BattleError("episodes, steps and labels must be >= 0 (0: the preset's)")
+    if min(args.episodes, args.steps, args.labels, args.eps) < 0:
+        raise BattleError("episodes, steps, labels and eps must be >= 0 (0: the preset's)")
     return args.episodes, args.steps, args.labels
 
 
@@ -181,6 +184,7 @@ def compare(args: CompareArgs) -> dict[str, Any]:
     rows = summarise(records)
     extra = "".join(f", {n} {v}" for n, v in (("steps", args.steps), ("labels", args.labels)) if v)
     extra += f", {args.override}" if args.override else ""
+    extra += f", eps {args.eps:g}" if args.eps else ""
     extra += f", victim {args.victim}" if args.victim else ""
     title = f"{args.scenario} {args.task} ({args.preset}{extra}, seeds {args.seeds})"
     table = format_comparison(rows, title)

@@ -66,14 +66,15 @@ def run_one(
     steps: int = 0,
     labels: int = 0,
     override: str = "",
+    eps: float | None = None,
 ) -> None:
     """Train (or evaluate) one method with one seed and its preset into ``out_dir``.
 
     The budget and ``override`` are those of :func:`learned_config` (an untrained control
-    takes only ``episodes``).
+    takes only ``episodes`` and ``eps``, the threat model's budget; None: the preset's).
     """
     oracle = oracle and get_method(method).oracle
-    settings = RunSettings(seed, oracle, episodes, steps, labels, override=override)
+    settings = RunSettings(seed, oracle, episodes, steps, labels, eps, override)
     train_method(method, scenario, preset, settings, out_dir, show_progress=progress)
 
 
