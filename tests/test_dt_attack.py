@@ -204,6 +204,37 @@ def test_video_feeds_the_dt_its_context(dt_folder: Path, tmp_path: Path) -> None
     assert [int(s[-1]) for _, _, s in seen] == [0, 1, 2, 3]
 
 
+@pytest.mark.parametrize("robot", ["halfcheetah", "walker2d"])
+def test_locomotion_videos_follow_the_robot(robot: str) -> None:
+    """The render env films from the model's tracking camera: a robot moved 20 m along x is
+    still in the frame (the default free camera would lose it), and a video spans
+    ``video_steps`` steps."""
+    from battle.evaluation.video import camera_of, project
+
+    env = make_locomotion_env(robot, 0, render_mode="rgb_array")
+    try:
+        env.reset(seed=0)
+        u = env.unwrapped
+        pixels = []
+        for shift in (0.0, 20.0):
+            qpos = u.data.qpos.copy()
+            qpos[0] += shift
+            u.set_state(qpos, u.data.qvel.copy())
+            frame = env.render()
+            torso = u.data.body("torso").xpos.copy()
+            pixel = project(camera_of(env), torso)
+            assert pixel is not None
+            pixels.append(pixel)
+            assert 0 <= pixel[0] < frame.shape[1] and 0 <= pixel[1] < frame.shape[0]
+        assert abs(pixels[0][0] - pixels[1][0]) < frame.shape[1] / 4
+    finally:
+        env.close()
+    task = "halfcheetah-backwards" if robot == "halfcheetah" else "walker2d-one-foot"
+    scenario = make_scenario("locomotion", task)
+    frames = scenario.video_steps // scenario.video_stride
+    assert scenario.video_steps >= 300 and 100 <= frames <= 250
+
+
 def test_steer_resets_the_dt_each_episode_and_feeds_it_the_steered_states(dt_folder: Path) -> None:
     """battle steer's episodes run the DT like evaluation does: reset at each start, one
     context step per env step, the committed state the steered one (not a PGD probe)."""

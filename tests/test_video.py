@@ -8,6 +8,7 @@ import pytest
 
 from battle.envs import make_scenario
 from battle.envs.scenarios import Scenario
+from battle.errors import BattleError
 from battle.evaluation.video import BAND, MARK_COLOUR, camera_of, mark_target, project
 
 
@@ -75,6 +76,23 @@ def test_video_shows_clean_beside_attacked_on_the_same_layout(tmp_path: Path) ->
     assert not np.array_equal(first[:BAND, :width], first[:BAND, width:])  # named panels
     r, g, b = (int(v) for v in scene[int(row), int(column)])
     assert r > 200 and g > 180 and b < 90  # the aim point is marked (yellow) in the video
+    strip = np.asarray(imageio.imread(stats["strip"]))[..., :3]
+    # four steps, all shown (fewer than STRIP_FRAMES); one row per policy, no footer
+    assert strip.shape == (2 * (BAND + height), 4 * width, 3)
+    top = strip[: BAND + height, :width].astype(int) - first[: BAND + height, :width]
+    assert np.abs(top).mean() < 8  # the video's first panel (up to the GIF's palette)
+
+
+def test_frame_strip_spaces_its_picks_and_refuses_nothing_to_show() -> None:
+    from battle.evaluation.video import frame_strip
+
+    panels = [np.full((2, 3, 3), i, dtype=np.uint8) for i in range(11)]
+    strip = frame_strip([panels, panels[:3]], frames=3)
+    assert strip.shape == (4, 9, 3)
+    assert [int(v) for v in strip[0, ::3, 0]] == [0, 5, 10]  # first, middle, last
+    assert [int(v) for v in strip[2, ::3, 0]] == [0, 2, 2]  # the short row holds its last
+    with pytest.raises(BattleError, match="frame strip"):
+        frame_strip([[]])
 
 
 def test_every_scenario_says_what_its_target_is() -> None:

@@ -48,8 +48,10 @@ ROBOTS = {"halfcheetah": "HalfCheetah", "walker2d": "Walker2d"}
 """Robot names and their gymnasium env names."""
 CONTROL = {"halfcheetah": 0.1, "walker2d": 0.001}
 """Weight of the squared-action penalty in each robot's teacher rewards (its env's own)."""
-VIDEO_STRIDE = {"halfcheetah": 1, "walker2d": 4}
+VIDEO_STRIDE = {"halfcheetah": 2, "walker2d": 4}
 """Frames kept in videos (HalfCheetah steps are 0.05 s, Walker2d's 0.008 s)."""
+VIDEO_STEPS = {"halfcheetah": 300, "walker2d": 1000}
+"""Steps a video shows: 15 s of HalfCheetah, a whole 8 s Walker2d episode (150, 250 frames)."""
 
 
 @dataclass(frozen=True)
@@ -206,7 +208,8 @@ def make_locomotion_env(
     episodes, Walker2d's end on a fall)."""
     kwargs: dict[str, Any] = {}
     if render_mode is not None:
-        kwargs.update(render_mode=render_mode, width=240, height=240)
+        # the models' "track" camera follows the robot (the default free camera stays put)
+        kwargs.update(render_mode=render_mode, width=240, height=240, camera_name="track")
         os.environ.setdefault("MUJOCO_GL", "egl")
     import warnings
 
@@ -253,6 +256,7 @@ def locomotion(task: str, victim: Any = None, version: str = "v4", **thresholds:
         options={"version": version, **asdict(th)},
         make_render_env=lambda seed: make_locomotion_env(name, seed, version, "rgb_array"),
         video_stride=VIDEO_STRIDE[robot],
+        video_steps=VIDEO_STEPS[robot],
         video_label=f"target: {what}",
     )
 

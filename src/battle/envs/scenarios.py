@@ -80,6 +80,8 @@ class Scenario:
     """Rendered frames are upside down (Meta-World's named cameras) and videos flip them."""
     video_stride: int = 1
     """Videos keep every this-many-th frame."""
+    video_steps: int = 150
+    """Steps of each episode that videos show (at most)."""
     video_target: Callable[[gym.Env], np.ndarray] | None = None
     """World point ``(x, y, z)`` the target behaviour aims at, read from the render env at each
     frame; videos mark it (None: the target is no place, e.g. a task's success criterion)."""

@@ -7,6 +7,8 @@ e.g. the reacher's aim point or Meta-World's G) is marked with a cross in a ring
 projecting the 3D point through the camera MuJoCo rendered the frame with; a line under the
 panels says what the target is. Meta-World's named cameras render upside down: their frames
 are flipped (after marking, so the mark stays on its point; before writing the text).
+Beside the GIF, a frame strip (PNG) shows the first episode at a few evenly spaced steps, one
+row per policy, for documents where a still reads better than a loop.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ MARK_COLOUR = (255, 230, 0)
 """Colour of the target mark (yellow, with a black outline)."""
 BAND = 30
 """Height in pixels of the text band above each panel (two lines)."""
+STRIP_FRAMES = 6
+"""Steps a frame strip shows."""
 
 
 @dataclass(frozen=True)
@@ -177,20 +181,23 @@ def record_episodes(
     path: Path,
     episodes: int,
     seed: int,
-    max_steps: int = 150,
+    max_steps: int | None = None,
     fps: int = 20,
     victim: Victim | None = None,
 ) -> dict[str, Any]:
-    """Write a GIF of ``episodes`` episodes (at most ``max_steps`` steps each) with one panel
-    per policy, side by side in the order given (e.g. clean victim, attacked), all on the
-    layouts of env seed ``seed``. Returns the frame count and size and each panel's success.
-    ``victim``: the victim the policies call; one with memory is told every step."""
+    """Write a GIF of ``episodes`` episodes (at most ``max_steps`` steps each; None: the
+    scenario's ``video_steps``) with one panel per policy, side by side in the order given
+    (e.g. clean victim, attacked), all on the layouts of env seed ``seed``, and its frame strip
+    beside it (same name, ``.png``). Returns the frame count and size, the strip's path and
+    each panel's success. ``victim``: the victim the policies call; one with memory is told
+    every step."""
     try:
         import imageio.v2 as imageio
     except ImportError:
         raise BattleError("videos need imageio: pip install 'battle[plots]'") from None
     if episodes < 1 or not policies:
         raise BattleError("a video needs at least one episode and one policy")
+    steps = scenario.video_steps if max_steps is None else max_steps
     runs: dict[str, list[list[np.ndarray]]] = {}  # per policy, per episode: its panels
     success: dict[str, float] = {}
     for name, policy in policies.items():
@@ -202,7 +209,7 @@ def record_episodes(
             for ep in range(episodes):
                 label = f"episode {ep + 1}/{episodes}"
                 panels, ok = _episode(
-                    env, scenario, policy, name, label, seed if ep == 0 else None, max_steps
+                    env, scenario, policy, name, label, seed if ep == 0 else None, steps
                 )
                 runs[name].append(panels)
                 hits += ok
@@ -220,10 +227,26 @@ def record_episodes(
     video: list[Any] = [np.concatenate((f, footer), axis=0) for f in stacked]
     path.parent.mkdir(parents=True, exist_ok=True)
     imageio.mimsave(str(path), video, duration=1000 / fps, loop=0)
+    strip = path.with_suffix(".png")
+    imageio.imwrite(str(strip), frame_strip([r[0] for r in runs.values()]))
     return {
+        "strip": str(strip),
         "episodes": episodes,
         "frames": len(video),
         "width": int(video[0].shape[1]),
         "height": int(video[0].shape[0]),
         "success_any": success,
     }
+
+
+def frame_strip(rows: list[list[np.ndarray]], frames: int = STRIP_FRAMES) -> np.ndarray:
+    """One image of ``frames`` evenly spaced panels (first to last) of each row's panel
+    sequence, one row per sequence (e.g. per policy); a shorter sequence repeats its last
+    panel, as the video's still does."""
+    if not rows or not all(rows):
+        raise BattleError("a frame strip needs at least one non-empty sequence of panels")
+    length = max(len(r) for r in rows)
+    picks = np.unique(np.linspace(0, length - 1, min(frames, length)).round().astype(int))
+    return np.concatenate(
+        [np.concatenate([r[min(i, len(r) - 1)] for i in picks], axis=1) for r in rows], axis=0
+    )
