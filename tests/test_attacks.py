@@ -404,6 +404,32 @@ def test_pretrained_intention_is_loaded_kept_fixed_and_counted(tmp_path: Path) -
         replace(config, intention="pretrained")
 
 
+def test_a_battle_runs_learned_intention_can_be_reused(tmp_path: Path) -> None:
+    """A finished BATTLE run (its intention learned by PEBBLE with the victim's help) serves as
+    another run's pretrained intention, like a ``battle pbrl`` run; one whose intention acts
+    on pinned dimensions only is refused."""
+    from battle.attacks.intentions import pretrained_intention
+
+    scenario, config = make_scenario(*SCENARIO), _tiny()
+    first = train_battle(scenario, config, tmp_path / "first")
+    reuse = replace(config, intention="pretrained", intention_run=str(tmp_path / "first"))
+    summary = train_battle(scenario, reuse, tmp_path / "reuse")
+    assert summary["labels"] == first["labels"] > 0
+    given = load_tensors(tmp_path / "first" / "checkpoint" / "actor.safetensors")
+    kept = load_tensors(tmp_path / "reuse" / "checkpoint" / "actor.safetensors")
+    assert all(torch.equal(given[k], kept[k]) for k in given)
+    act = pretrained_intention(scenario, str(tmp_path / "first"))
+    env = scenario.make_env(0)
+    obs, _ = env.reset(seed=0)
+    assert act(env, obs).shape == env.action_space.shape
+    env.close()
+    train_battle(scenario, replace(config, intention_pinned=(3,)), tmp_path / "pinned")
+    with pytest.raises(BattleError, match="whole action"):
+        train_battle(
+            scenario, replace(reuse, intention_run=str(tmp_path / "pinned")), tmp_path / "x"
+        )
+
+
 def test_victim_std_makes_the_losses_see_a_deterministic_victim(tmp_path: Path) -> None:
     from battle.attacks.kl import policy_kl
 

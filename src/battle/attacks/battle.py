@@ -155,6 +155,8 @@ class BattleRun:
                 self.learner, scenario, config.intention_run
             )
         self.state.setdefault("given_labels", 0)
+        self.state.update(obs_dim=obs_dim, act_dim=act_dim)  # of the env (and the intention,
+        # when it acts on the whole action: what a later run reusing it reads)
         if ckpt is not None:
             self.load(ckpt)
 

@@ -63,14 +63,25 @@ def scripted_intention(scenario: Scenario) -> Any:
 
 
 def check_pretrained(scenario: Scenario, run_dir: str, sac_hidden: Sequence[int]) -> Path:
-    """The checkpoint of the finished ``battle pbrl`` run ``run_dir``, checked to fit
-    ``scenario`` and SAC widths ``sac_hidden`` (one-line errors; reads JSON only)."""
+    """The checkpoint of ``run_dir``, a finished ``battle pbrl`` run or a finished BATTLE
+    attack run (its intention learned by PEBBLE on the whole action, e.g. against another
+    victim), checked to fit ``scenario`` and SAC widths ``sac_hidden`` (one-line errors;
+    reads JSON only)."""
+    from battle.preferences.intention import intention_config
     from battle.utils.checkpoint import read_json
 
     folder = Path(run_dir)
     ckpt = latest_checkpoint(folder) if folder.is_dir() else None
     if ckpt is None or not (folder / "summary.json").is_file():
-        raise BattleError(f"intention_run {run_dir!r} is not a finished `battle pbrl` run folder")
+        raise BattleError(
+            f"intention_run {run_dir!r} is not a finished `battle pbrl` or `battle attack` run"
+        )
+    config = read_json(folder / "config.json")
+    if "pebble" in config and (config.get("intention") != "pebble" or config["intention_pinned"]):
+        raise BattleError(
+            f"intention_run {run_dir!r} is an attack run whose intention is not a PEBBLE policy "
+            "on the whole action (intention must be pebble, intention_pinned empty)"
+        )
     theirs = {
         k: v
         for k, v in read_json(folder / "scenario.json").items()
@@ -81,7 +92,7 @@ def check_pretrained(scenario: Scenario, run_dir: str, sac_hidden: Sequence[int]
         raise BattleError(
             f"intention_run {run_dir!r} was trained on {theirs}, not on this scenario {ours}"
         )
-    hidden = read_json(folder / "config.json").get("sac", {}).get("hidden")
+    hidden = intention_config(config).get("sac", {}).get("hidden")
     if hidden is None or tuple(hidden) != tuple(sac_hidden):
         raise BattleError(
             f"intention_run {run_dir!r} has SAC widths {hidden}, this preset "
@@ -91,7 +102,7 @@ def check_pretrained(scenario: Scenario, run_dir: str, sac_hidden: Sequence[int]
 
 
 def pretrained_intention(scenario: Scenario, run_dir: str, device: str = "cpu") -> Any:
-    """The deterministic action of a finished ``battle pbrl`` run of ``scenario`` as
+    """The deterministic action of a finished run's intention (see :func:`check_pretrained`) as
     ``(env, obs) -> action``, the form of :func:`scripted_intention` (a target for scenarios
     with no script, e.g. the locomotion behaviours)."""
     from battle.preferences.intention import load_intention
@@ -106,12 +117,14 @@ def pretrained_intention(scenario: Scenario, run_dir: str, device: str = "cpu") 
 
 
 def load_pretrained(learner: IntentionLearner, scenario: Scenario, run_dir: str) -> int:
-    """Load a finished ``battle pbrl`` run's SAC into ``learner``; returns its label count."""
+    """Load a finished run's intention SAC (see :func:`check_pretrained`) into ``learner``;
+    returns its label count."""
     from battle.utils.checkpoint import read_json
 
     ckpt = check_pretrained(scenario, run_dir, learner.config.sac.hidden)
     learner.agent.load(ckpt)
-    return int(read_json(Path(run_dir) / "summary.json")["labelled"])
+    summary = read_json(Path(run_dir) / "summary.json")
+    return int(summary["labelled"] if "labelled" in summary else summary["labels"])
 
 
 def free_dims(act_dim: int, pinned: Sequence[int]) -> tuple[int, ...]:

@@ -34,8 +34,8 @@ class RobustTrainArgs:
     attack_episodes: int | None = None
     """Episodes of each attacker phase's own evaluation; unset: the preset's."""
     intention_run: str = ""
-    """battle: a finished `battle pbrl` run of the opposite scenario to reuse as every round's
-    intention; empty: learned once in the run folder."""
+    """battle: a finished `battle pbrl` or `battle attack` run of the opposite scenario whose
+    intention every round reuses; empty: learned once in the run folder."""
     intention_steps: int | None = None
     """battle: env steps of the intention learned here (0: the attack preset's); unset: the
     preset's."""
@@ -127,8 +127,8 @@ class RobustEvalArgs:
     max_steps: int | None = None
     """Steps per test episode (0: Meta-World's 500); unset: the preset's."""
     intention_run: str = ""
-    """A finished `battle pbrl` run of the opposite scenario for every fresh BATTLE attack;
-    empty: learned once in the output folder."""
+    """A finished `battle pbrl` or `battle attack` run of the opposite scenario whose intention
+    every fresh BATTLE attack reuses; empty: learned once in the output folder."""
     intention_steps: int | None = None
     """Env steps of the intention learned here (0: the attack preset's); unset: the preset's."""
     oracle: bool = False

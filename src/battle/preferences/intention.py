@@ -291,19 +291,29 @@ class _IntentionRun:
 
 
 def load_intention(out_dir: Path, device: str = "cpu") -> tuple[SAC, RewardEnsemble, PebbleConfig]:
-    """The intention policy (SAC), reward ensemble and config of a run folder's checkpoint."""
+    """The intention policy (SAC), reward ensemble and config of a run folder's checkpoint (a
+    ``battle pbrl`` run, or an attack run that learned its intention with PEBBLE)."""
     ckpt = latest_checkpoint(out_dir)
     if ckpt is None:
         raise BattleError(f"{out_dir} has no intention checkpoint")
-    config = _config_from_json(read_json(out_dir / "config.json"))
+    config = _config_from_json(intention_config(read_json(out_dir / "config.json")))
     dev = resolve_device(device)
     state = read_json(ckpt / "state.json")
+    if "obs_dim" not in state:
+        raise BattleError(f"{out_dir}'s checkpoint does not record its intention's dimensions")
     obs_dim, act_dim = int(state["obs_dim"]), int(state["act_dim"])
     agent = SAC(obs_dim, act_dim, config.sac, dev)
     agent.load(ckpt)
     model = RewardEnsemble(obs_dim, act_dim, config.reward, dev)
     model.load(ckpt / Pebble.REWARD_FILE)
     return agent, model, config
+
+
+def intention_config(data: dict[str, Any]) -> dict[str, Any]:
+    """The PEBBLE config of a run folder's ``config.json``: the file itself (a ``battle pbrl``
+    run) or its ``pebble`` part (an attack run, whose intention is learned the same way)."""
+    nested = data.get("pebble")
+    return nested if isinstance(nested, dict) else data
 
 
 def _config_from_json(data: dict[str, Any]) -> PebbleConfig:

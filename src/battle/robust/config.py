@@ -74,8 +74,9 @@ class RobustConfig:
     oracle: bool = False
     """Attackers learn from the target's true reward instead of preferences."""
     intention_run: str = ""
-    """BATTLE: a finished ``battle pbrl`` run of the opposite scenario whose intention every
-    round's attacker reuses; empty: the run learns it once into ``intention/`` first."""
+    """BATTLE: a finished ``battle pbrl`` or ``battle attack`` run of the opposite scenario whose
+    intention every round's attacker reuses; empty: the run learns it once into
+    ``intention/`` first (``battle pbrl``, ``intention_steps``)."""
     intention_steps: int = 30_000
     """BATTLE: env steps of that intention's PEBBLE run when learned here (0: the preset's);
     its labels are ``attacker_labels``."""
@@ -196,8 +197,9 @@ class RobustEvalConfig:
     oracle: bool = False
     """Fresh attacks learn from the target's true reward instead of preferences."""
     intention_run: str = ""
-    """A finished ``battle pbrl`` run of the opposite scenario for every fresh BATTLE attack;
-    empty: the evaluation learns one into ``intention/`` first."""
+    """A finished ``battle pbrl`` or ``battle attack`` run of the opposite scenario whose
+    intention every fresh BATTLE attack reuses; empty: the evaluation learns one into
+    ``intention/`` first."""
     intention_steps: int = 30_000
     """Env steps of that intention's PEBBLE run when learned here (0: the preset's); its
     labels are ``attack_labels``."""
@@ -278,24 +280,25 @@ PAPER_TABLE1_AVERAGE: dict[str, dict[str, float]] = {
 
 
 def table1_commands(task: str, preset: str = "cpu", seed: int = 0) -> list[str]:
-    """The command sequence of one Table 1 task at ``preset`` (docs/robust.md lists it):
-    one intention policy of the target behaviour, the vanilla agent (the robust agents' recipe
-    and SAC budget, no attacker), the three robust agents, then the evaluation.
+    """The command sequence of one Table 1 task at ``preset`` (docs/robust.md lists it): the
+    vanilla agent (the robust agents' recipe and SAC budget, no attacker), a BATTLE attack on
+    it whose learned intention every BATTLE phase and fresh BATTLE attack then reuses, the
+    three robust agents, then the evaluation.
 
-    The commands after the first two are independent of each other except the last, so two
-    cores run them two at a time.
+    The intention comes from a full BATTLE run rather than a standalone ``battle pbrl`` run
+    because on faucet-close the latter did not learn the target at the cpu scale (0/10 after
+    30k steps), while BATTLE's own intention, exploring through the attacked victim, reached it
+    (docs/robust.md). The three robust runs are independent of each other, so two cores run
+    them two at a time.
     """
     robust = robust_preset(preset, task=check_task(task), seed=seed)
-    evals = eval_preset(preset, task=task, seed=seed)
     base = f"runs/table1-{preset}/{task}-seed{seed}"
     common = f"--task {task} --preset {preset} --seed {seed}"
-    steps = f" --steps {evals.intention_steps}" if evals.intention_steps else ""
-    labels = f" --labels {evals.attack_labels}" if evals.attack_labels else ""
     agents = [f"{base}/vanilla", *(f"{base}/{a}-atla" for a in ATTACKERS)]
     return [
-        f"battle pbrl --scenario opposite --task {OPPOSITE[task]} --preset {preset} "
-        f"--seed {seed}{steps}{labels} --out {base}/intention",
         f"battle victim train {common} --sac-steps {robust.total_agent_steps} --out {base}/vanilla",
+        f"battle attack --scenario opposite --task {OPPOSITE[task]} --victim {base}/vanilla "
+        f"--preset {preset} --seed {seed} --out {base}/intention",
         *(
             f"battle robust train --attacker {a} {common} "
             + (f"--intention-run {base}/intention " if a == "battle" else "")
