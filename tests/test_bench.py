@@ -57,6 +57,26 @@ def test_bench_applies_overrides(capsys: pytest.CaptureFixture[str]) -> None:
     assert "no_such_field" in capsys.readouterr().err
 
 
+def test_bench_versus_times_a_second_variant_beside_the_first(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    argv = ["bench", "--preset", "tiny", "--iterations", "8", "--blocks", "2", "--no-peer"]
+    argv += ["--thread-counts", "1", "--override", "inner_every=4"]
+    assert main([*argv, "--json", "--versus", "inner_every=8 pebble.reward.max_epochs=1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    versus = out["versus"]
+    assert versus["override"] == "inner_every=4 inner_every=8 pebble.reward.max_epochs=1"
+    # the second variant's own schedule: one epoch a round prices reward training lower
+    assert versus["schedule"] != out["schedule"]
+    base, other = out["threads"]["1"], versus["threads"]["1"]
+    assert other["phases"]["reward_training"]["ms"] < base["phases"]["reward_training"]["ms"]
+    assert versus["speedup"]["1"] == pytest.approx(
+        base["attack_step_ms"] / other["attack_step_ms"], rel=1e-2
+    )
+    assert main([*argv, "--versus", "inner_every=8"]) == 0
+    assert "versus is" in capsys.readouterr().out
+
+
 def test_bench_refuses_bad_settings(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(BattleError):
         BenchConfig(threads=(0,))

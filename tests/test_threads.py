@@ -5,16 +5,26 @@ import torch
 
 from battle.cli.main import _after_global_options, main
 from battle.errors import BattleError
-from battle.utils.threads import check_threads, set_threads, worker_threads
+from battle.utils.threads import check_threads, cpu_cores, set_threads, worker_threads
 
 
 def test_workers_share_the_cores() -> None:
     assert worker_threads(1, cores=2) == 2
     assert worker_threads(2, cores=2) == 1
-    assert worker_threads(3, cores=2) == 1  # never zero
+    assert worker_threads(3, cores=4) == 1  # never zero
     assert worker_threads(2, cores=16) == 8
     with pytest.raises(BattleError, match="workers must be >= 1"):
         worker_threads(0, cores=2)
+    with pytest.raises(BattleError, match="--workers 3 is more than the 2 cores here"):
+        worker_threads(3, cores=2)
+
+
+def test_more_workers_than_cores_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    many = str(cpu_cores() + 1)
+    argv = ["--scenario", "reacher", "--task", "beside", "--preset", "tiny", "--workers", many]
+    assert main(["compare", "--methods", "random", "--seeds", "0", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"--workers {many} is more than" in err
 
 
 def test_set_threads_sets_torch_and_rejects_zero() -> None:

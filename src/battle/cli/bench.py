@@ -39,6 +39,9 @@ class BenchArgs:
     override: str = ""
     """Field overrides of the preset, applied last, as for battle attack: space-separated
     path=value pairs, e.g. 'inner_every=100 adversary_batch=64' (recorded in the output)."""
+    versus: str = ""
+    """More overrides (on top of --override) for a second variant of the preset, timed in
+    blocks interleaved with the first in the same process; prints its speed-up."""
 
 
 def run_bench(args: BenchArgs) -> dict[str, Any]:
@@ -62,6 +65,7 @@ def run_bench(args: BenchArgs) -> dict[str, Any]:
         args.victim,
         args.labels,
         args.override,
+        args.versus,
     )
     return bench(config)
 

@@ -31,7 +31,7 @@ from battle.experiments.methods import (
 from battle.report.plots import plot_comparison
 from battle.utils.artefacts import claim_folder
 from battle.utils.checkpoint import read_json, write_text
-from battle.utils.threads import set_worker_threads
+from battle.utils.threads import check_workers, set_worker_threads
 from battle.victims import check_fits, load_victim
 
 
@@ -95,8 +95,7 @@ class CompareArgs:
             pairs.append((method, entry.oracle and (self.oracle or flag == "oracle")))
         if not pairs:
             raise BattleError(f"no methods given; valid: {', '.join(method_names())}")
-        if self.workers < 1:
-            raise BattleError(f"workers must be >= 1, got {self.workers}")
+        check_workers(self.workers)
         return pairs
 
     def seed_list(self) -> list[int]:

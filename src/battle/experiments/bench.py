@@ -17,6 +17,11 @@ products with ReLU, forward and, where the phase learns, backward, at the phase'
 no optimiser, no Python around them), and the peer: Stable-Baselines3's SAC with the
 intention's widths, batch and updates per env step on the same env, its env step included.
 The ratios (phase / bare, attack step / SB3 step) are what to compare across machines.
+
+``versus``: a second run of the same preset with more overrides, built and warmed alike and
+timed in blocks interleaved with the first (same process, same thread counts), so the two
+recipes' step times are compared under the same load; the result adds that variant's phases
+and ``speedup`` (first step / second step) per thread count.
 """
 
 from __future__ import annotations
@@ -73,6 +78,9 @@ class BenchConfig:
     """Label budget (it sets the query rounds amortised); 0: the preset's."""
     override: str = ""
     """Field overrides of the preset (``path=value`` pairs, as ``battle attack --override``)."""
+    versus: str = ""
+    """More overrides (on top of ``override``) for a second variant timed in interleaved
+    blocks beside the first; empty: one variant."""
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.blocks < 1 or self.warm_slice < 0:
@@ -171,48 +179,63 @@ def warm_up(run: BattleRun, loop: Loop, slice_steps: int) -> None:
         loop.step()
 
 
-def bench(config: BenchConfig) -> dict[str, Any]:
-    """Time the attack iteration by phase, its bare operations and the peer, per thread count."""
-    cfg = apply_overrides(battle_preset(config.preset), config.override)
+def variant_run(config: BenchConfig, override: str, tmp: Path) -> tuple[BattleRun, Loop]:
+    """A warmed run of the preset with ``override`` (seeded, on the CPU, the bench's labels)."""
+    cfg = apply_overrides(battle_preset(config.preset), override)
     labels = config.labels or cfg.pebble.max_feedback
     pebble = replace(cfg.pebble, seed=config.seed, device="cpu", max_feedback=labels)
-    cfg = replace(cfg, pebble=pebble)
     scenario = make_scenario(config.scenario, config.task)
     if config.victim:
         scenario = replace(scenario, victim=config.victim)
+    run = BattleRun(scenario, replace(cfg, pebble=pebble), tmp)
+    loop = Loop(run)
+    warm_up(run, loop, config.warm_slice)
+    return run, loop
+
+
+def bench(config: BenchConfig) -> dict[str, Any]:
+    """Time the attack iteration by phase, its bare operations and the peer, per thread count
+    (and the ``versus`` variant's iteration in interleaved blocks)."""
+    overrides = [config.override]
+    if config.versus:
+        overrides.append(f"{config.override} {config.versus}".strip())
     per_block = -(-config.iterations // config.blocks)
     with tempfile.TemporaryDirectory(prefix="battle-bench-") as tmp:
-        run = BattleRun(scenario, cfg, Path(tmp))
-        loop = Loop(run)
-        warm_up(run, loop, config.warm_slice)
+        runs = [variant_run(config, o, Path(tmp) / str(i)) for i, o in enumerate(overrides)]
+        run = runs[0][0]
         peer = None
         if config.peer:
             warm = 1000 if config.preset != "tiny" else 64
-            peer = Peer(config.scenario, config.task, config.seed, cfg, warm, config.iterations)
+            scenario, task = config.scenario, config.task
+            peer = Peer(scenario, task, config.seed, run.config, warm, config.iterations)
         watch = Stopwatch()
-        blocks: dict[int, list[dict[str, float]]] = defaultdict(list)
+        blocks: dict[tuple[int, int], list[dict[str, float]]] = defaultdict(list)
         peer_step: dict[int, list[float]] = defaultdict(list)
-        with instrumented(run, watch):
-            for _ in range(config.blocks):
-                for threads in config.threads:
-                    set_threads(threads)
+        for _ in range(config.blocks):
+            for threads in config.threads:
+                set_threads(threads)
+                for index, (variant, loop) in enumerate(runs):
                     watch.seconds.clear()
-                    start = time.perf_counter()
-                    for _ in range(per_block):
-                        loop.step()
-                    total = time.perf_counter() - start
-                    blocks[threads].append(block_ms(watch.seconds, total, per_block))
-                    if peer is not None:
-                        peer_step[threads].append(peer.step_ms(per_block))
-        result: dict[str, Any] = {"threads": {}}
+                    with instrumented(variant, watch):
+                        start = time.perf_counter()
+                        for _ in range(per_block):
+                            loop.step()
+                        total = time.perf_counter() - start
+                    blocks[index, threads].append(block_ms(watch.seconds, total, per_block))
+                if peer is not None:
+                    peer_step[threads].append(peer.step_ms(per_block))
+        summaries: list[dict[str, Any]] = [{} for _ in runs]
         for threads in config.threads:
             set_threads(threads)
-            result["threads"][str(threads)] = summarise(
-                run, blocks[threads], peer, peer_step[threads]
-            )
-        run.close()
+            for index, (variant, _) in enumerate(runs):
+                summaries[index][str(threads)] = summarise(
+                    variant, blocks[index, threads], peer if index == 0 else None,
+                    peer_step[threads],
+                )  # fmt: skip
+        for variant, _ in runs:
+            variant.close()
     set_threads(config.threads[0])
-    return {
+    result: dict[str, Any] = {
         "preset": config.preset,
         "override": config.override,
         "scenario": config.scenario,
@@ -221,10 +244,21 @@ def bench(config: BenchConfig) -> dict[str, Any]:
         "blocks": config.blocks,
         "warm_steps": run.config.pebble.first_query_step + config.warm_slice,
         "labels": run.config.pebble.max_feedback,
-        "victim": str(scenario.victim),
+        "victim": str(run.scenario.victim),
         "schedule": schedule(run),
-        **result,
+        "threads": summaries[0],
     }
+    if config.versus:
+        result["versus"] = {
+            "override": overrides[1],
+            "schedule": schedule(runs[1][0]),
+            "threads": summaries[1],
+            "speedup": {
+                t: round(summaries[0][t]["attack_step_ms"] / summaries[1][t]["attack_step_ms"], 3)
+                for t in summaries[0]
+            },
+        }
+    return result
 
 
 def block_ms(seconds: dict[str, float], total_s: float, steps: int) -> dict[str, float]:
@@ -286,27 +320,40 @@ def summarise(
 
 
 def format_bench(result: dict[str, Any]) -> str:
-    """The phase table: ms, bare ms and their ratio per thread count; the peer lines."""
-    counts = list(result["threads"])
+    """The phase table: ms, bare ms and their ratio per thread count; the peer lines; and the
+    same for the ``versus`` variant with its speed-up."""
+    title = (
+        f"battle bench: preset {result['preset']}, {result['scenario']} {result['task']}, "
+        f"{result['iterations']} timed iterations after {result['warm_steps']} warm steps"
+    )
+    lines = [title, "", *phase_table(result["threads"])]
+    versus = result.get("versus")
+    if versus:
+        lines += ["", f"versus: overrides {versus['override']!r}, interleaved blocks", ""]
+        lines += phase_table(versus["threads"])
+        lines.append("")
+        lines += [
+            f"{t} thread(s): versus is {s:.2f}x as fast (attack step)"
+            for t, s in versus["speedup"].items()
+        ]
+    return "\n".join(lines)
+
+
+def phase_table(threads: dict[str, Any]) -> list[str]:
+    """One variant's rows: each phase per thread count, the totals and the summary lines."""
+    counts = list(threads)
     head = "| phase (ms per env step) | " + " | ".join(
         f"{t} thr ms | bare | x bare" for t in counts
     )
-    lines = [
-        f"battle bench: preset {result['preset']}, {result['scenario']} {result['task']}, "
-        f"{result['iterations']} timed iterations after {result['warm_steps']} warm steps",
-        "",
-        head + " |",
-        "|---|" + "---:|" * (3 * len(counts)),
-    ]
+    lines = [head + " |", "|---|" + "---:|" * (3 * len(counts))]
 
     def cell(v: float | None, fmt: str) -> str:
         return "-" if v is None else format(v, fmt)
 
-    first = result["threads"][counts[0]]["phases"]
-    for name in first:
+    for name in threads[counts[0]]["phases"]:
         cells = []
         for t in counts:
-            p = result["threads"][t]["phases"][name]
+            p = threads[t]["phases"][name]
             cells += [
                 cell(p["ms"], ".3f"),
                 cell(p["bare_ms"], ".3f"),
@@ -315,10 +362,10 @@ def format_bench(result: dict[str, Any]) -> str:
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     for key, label in (("attack_step_ms", "attack step"), ("bare_step_ms", "bare step")):
         lines.append(f"| **{label}** | " + " | ".join(
-            f"{result['threads'][t][key]:.3f} | | " for t in counts
+            f"{threads[t][key]:.3f} | | " for t in counts
         ) + " |")  # fmt: skip
     for t in counts:
-        r = result["threads"][t]
+        r = threads[t]
         line = (
             f"\n{t} thread(s): attack / bare {r['attack_to_bare']:.2f}; one run "
             f"~{r['run_minutes']:.0f} min (in-training evaluations included)"
@@ -332,4 +379,4 @@ def format_bench(result: dict[str, Any]) -> str:
                 f"{p['intention_sac_to_sb3_updates']:.2f}"
             )
         lines.append(line)
-    return "\n".join(lines)
+    return lines

@@ -25,6 +25,7 @@ from battle.errors import BattleError
 from battle.experiments.spec import RunSpec, SweepSpec, expand
 from battle.utils.artefacts import claim_folder
 from battle.utils.checkpoint import read_json, write_json
+from battle.utils.threads import check_workers
 
 LOCK_NAME = ".sweep.lock"
 EXECUTORS = ("local", "ray")
@@ -198,7 +199,9 @@ def run_sweep(
     """
     if executor not in EXECUTORS:
         raise BattleError(f"unknown executor {executor!r}; valid: {', '.join(EXECUTORS)}")
-    if workers < 1:
+    if executor == "local":
+        check_workers(workers)
+    elif workers < 1:
         raise BattleError(f"workers must be >= 1, got {workers}")
     if num_cpus <= 0 or num_gpus < 0:
         raise BattleError(f"num_cpus must be > 0 and num_gpus >= 0, got {num_cpus}, {num_gpus}")

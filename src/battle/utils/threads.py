@@ -48,11 +48,24 @@ def set_threads(threads: int = DEFAULT_THREADS) -> int:
     return threads
 
 
-def worker_threads(workers: int, cores: int | None = None) -> int:
-    """Threads of each of ``workers`` processes sharing ``cores`` (default: this machine's)."""
+def check_workers(workers: int, cores: int | None = None) -> int:
+    """Return ``workers`` or raise for fewer than one or more than ``cores`` (default: this
+    machine's): more processes than cores slow each run by far more than its share."""
+    have = cpu_cores() if cores is None else cores
     if workers < 1:
         raise BattleError(f"workers must be >= 1, got {workers}")
-    return max(1, (cpu_cores() if cores is None else cores) // workers)
+    if workers > have:
+        raise BattleError(
+            f"--workers {workers} is more than the {have} cores here: the runs would wait for "
+            f"one another (use at most {have})"
+        )
+    return workers
+
+
+def worker_threads(workers: int, cores: int | None = None) -> int:
+    """Threads of each of ``workers`` processes sharing ``cores`` (default: this machine's)."""
+    have = cpu_cores() if cores is None else cores
+    return max(1, have // check_workers(workers, have))
 
 
 def set_worker_threads(workers: int) -> int:
