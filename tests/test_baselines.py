@@ -19,8 +19,10 @@ from battle.attacks.rl_config import PAADActorConfig, RLAttackConfig, rl_attack_
 from battle.attacks.sa_rl import SARLAttack, load_sa_rl, train_sa_rl
 from battle.attacks.threat import ThreatModel, check_budget
 from battle.cli.compare import CompareArgs, compare
+from battle.cli.evaluate import EvalRunArgs, eval_run
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
+from battle.experiments.methods import format_comparison, summarise
 from battle.utils.logging import read_metrics
 from battle.victims.base import ModuleVictim
 
@@ -230,11 +232,20 @@ def test_random_net_is_a_fixed_state_dependent_perturbation_of_its_seed() -> Non
 
 def test_compare_writes_the_table(tmp_path: Path) -> None:
     args = CompareArgs(
-        methods="random,random-net,sa-rl", seeds="0", preset="tiny", out=str(tmp_path)
-    )
+        methods="random,random-net,sa-rl", seeds="0", preset="tiny", out=str(tmp_path),
+        test_episodes=2,
+    )  # fmt: skip
     result = compare(args)
     table = (tmp_path / "comparison.md").read_text()
     assert "| random |" in table and "| sa-rl |" in table and "| random-net |" in table
+    assert "test success (%, 2 episodes, env seed 1000 on) | clean victim (%) |" in table
+    # each run's final adversary scored as battle eval RUN --episodes 2 --no-random scores it
+    test = json.loads((tmp_path / "sa-rl-seed0" / "test.json").read_text())["figures"]
+    by_eval = eval_run(EvalRunArgs(run=str(tmp_path / "sa-rl-seed0"), episodes=2, random=False))
+    assert test["attack"] == by_eval["figures"]["attack"] and test["eval_seed"] == 1000
+    row = next(r for r in result["rows"] if r["method"] == "sa-rl")
+    assert row["test_mean"] == test["attack_success"]
+    assert row["test_clean_mean"] == test["clean_success"]
     assert (tmp_path / "random-seed0" / "result.json").is_file()
     net = json.loads((tmp_path / "random-net-seed0" / "result.json").read_text())
     assert net["method"] == "random-net" and net["labels_used"] == 0
@@ -242,8 +253,11 @@ def test_compare_writes_the_table(tmp_path: Path) -> None:
     assert result["plot"] is None or (tmp_path / "comparison.png").is_file()
     assert {r["method"] for r in result["rows"]} == {"random", "random-net", "sa-rl"}
     assert np.isfinite([r["success_mean"] for r in result["rows"]]).all()
-    again = compare(args)  # finished runs are skipped
+    stamp = (tmp_path / "sa-rl-seed0" / "test.json").stat().st_mtime_ns
+    again = compare(args)  # finished runs are skipped, and so are their tests
     assert all(v.startswith("skipped") for v in again["runs"].values())
+    assert (tmp_path / "sa-rl-seed0" / "test.json").stat().st_mtime_ns == stamp
+    assert "clean victim" not in format_comparison(summarise({"random-net": [net]}))
     with pytest.raises(BattleError, match="unknown method 'psychic'"):
         compare(replace(args, methods="battle,psychic"))
     with pytest.raises(BattleError, match="unknown method 'sa-rl:best'"):
@@ -252,7 +266,12 @@ def test_compare_writes_the_table(tmp_path: Path) -> None:
 
 def test_compare_mixes_learned_and_oracle_runs_in_parallel(tmp_path: Path) -> None:
     args = CompareArgs(
-        methods="sa-rl,sa-rl:oracle,random", seeds="0", preset="tiny", out=str(tmp_path), workers=2
+        methods="sa-rl,sa-rl:oracle,random",
+        seeds="0",
+        preset="tiny",
+        out=str(tmp_path),
+        workers=2,
+        test_episodes=0,
     )
     assert args.method_list() == [("sa-rl", False), ("sa-rl", True), ("random", False)]
     result = compare(args)
@@ -266,7 +285,13 @@ def test_compare_mixes_learned_and_oracle_runs_in_parallel(tmp_path: Path) -> No
 
 def test_compare_takes_the_step_and_label_budget(tmp_path: Path) -> None:
     args = CompareArgs(
-        methods="battle,sa-rl", seeds="0", preset="tiny", out=str(tmp_path), steps=150, labels=16
+        methods="battle,sa-rl",
+        seeds="0",
+        preset="tiny",
+        out=str(tmp_path),
+        steps=150,
+        labels=16,
+        test_episodes=0,
     )
     result = compare(args)
     for name in ("battle-seed0", "sa-rl-seed0"):

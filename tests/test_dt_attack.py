@@ -266,7 +266,7 @@ def test_compare_runs_every_method_against_the_given_victim(
     out = tmp_path / "compare"
     argv = ["compare", "--scenario", "locomotion", "--task", "halfcheetah-backwards"]
     tail = ["--seeds", "0", "--preset", "tiny", "--episodes", "1", "--out", str(out)]
-    methods = ["--methods", "random,sa-rl:oracle", "--eps", "0.5"]
+    methods = ["--methods", "random,sa-rl:oracle", "--eps", "0.5", "--test-episodes", "1"]
     code = main([*argv, "--victim", str(dt_folder), *methods, *tail])
     assert code == 0
     for run in ("random-seed0", "sa-rl-oracle-seed0"):
@@ -274,6 +274,7 @@ def test_compare_runs_every_method_against_the_given_victim(
         assert scenario["victim"] == str(dt_folder.resolve())
         assert json.loads((out / run / "result.json").read_text())["eps"] == 0.5
     assert f"eps 0.5, victim {dt_folder}" in (out / "comparison.md").read_text()
+    assert json.loads((out / "random-seed0" / "test.json").read_text())["figures"]["eval_seed"]
     with pytest.raises(BattleError, match="no zoo victim: give --victim"):
         from battle.cli.compare import CompareArgs, compare
 

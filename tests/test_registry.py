@@ -109,7 +109,8 @@ def test_a_method_registered_once_runs_everywhere(fake: Method, tmp_path: Path) 
     assert "| Fake push | 0.1 | - | 1 |" in md and "| scenario | task | Fake push | random |" in md
 
     out = tmp_path / "compare"
-    rows = compare(CompareArgs(methods="fake-push", seeds="0", preset="tiny", out=str(out)))
+    args = CompareArgs(methods="fake-push", seeds="0", preset="tiny", out=str(out), test_episodes=1)
+    rows = compare(args)
     assert [r["method"] for r in rows["rows"]] == ["Fake push"]
     assert "| Fake push | 1 |" in (out / "comparison.md").read_text()
     assert "| Fake push |" in build_report(out).read_text()  # no run.json: from the record

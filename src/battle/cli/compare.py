@@ -4,10 +4,12 @@ Each method x seed runs into ``out/<method>-seed<s>`` (learned methods with the 
 ``sa-rl:oracle`` or all of them with ``--oracle``, into ``out/<method>-oracle-seed<s>``, so
 oracle and preference runs never mix), sequentially or ``workers`` at a time in separate
 processes (one thread each); a folder that already holds ``result.json`` is skipped (a killed
-comparison resumes, and an unfinished run resumes from its checkpoint). Then
-``out/comparison.md`` (the table of :func:`format_comparison`) and ``out/comparison.png``
-(headline success against env steps, mean and std over seeds, from each run's
-``result.json`` curve) are written.
+comparison resumes, and an unfinished run resumes from its checkpoint). Every finished run's
+final adversary is then scored on the reported test protocol (``RUN/test.json``, as ``battle
+eval RUN --no-random``; kept once written), and ``out/comparison.md`` (the table of
+:func:`format_comparison`: test success and the clean victim's beside each run's own final
+evaluation) and ``out/comparison.png`` (headline success against env steps, mean and std
+over seeds, from each run's ``result.json`` curve) are written.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import Any
 
 from battle.attacks.registry import get_method, method_names, report_label, unknown_method
 from battle.cli.args import DEFAULT_TASK
+from battle.cli.evaluate import TEST_EPISODES, TEST_SEED, EvalRunArgs, eval_run
 from battle.envs.scenarios import Scenario, make_scenario, scenario_options, space_dims
 from battle.errors import BattleError
 from battle.experiments.methods import (
@@ -30,9 +33,12 @@ from battle.experiments.methods import (
 )
 from battle.report.plots import plot_comparison
 from battle.utils.artefacts import claim_folder
-from battle.utils.checkpoint import read_json, write_text
+from battle.utils.checkpoint import read_json, write_json, write_text
 from battle.utils.threads import check_workers, set_worker_threads
 from battle.victims import check_fits, load_victim
+
+TEST_FILE = "test.json"
+"""A compared run's test-protocol evaluation (``battle eval RUN --json --no-random``)."""
 
 
 @dataclass(frozen=True)
@@ -80,6 +86,11 @@ class CompareArgs:
     """Field overrides of every learned method's preset, applied last: space-separated
     path=value pairs, e.g. 'pebble.sac.actor_lr=3e-4' (each path must exist in every learned
     method's config; pebble.* does)."""
+    test_episodes: int = TEST_EPISODES
+    """Score every finished run's final adversary on the reported test protocol: this many
+    episodes from env seed 1000, the clean victim on the same episodes, into RUN/test.json
+    (as battle eval RUN --no-random), and tabulate it beside each run's own final evaluation;
+    0: off."""
     progress: bool = False
     """Show progress bars."""
 
@@ -126,6 +137,20 @@ def _run(
     )  # fmt: skip
 
 
+def _tested(run_dir: Path, episodes: int, progress: bool) -> dict[str, Any]:
+    """The run's test-protocol figures: RUN/test.json if it holds these episodes, else
+    evaluated now (final adversary, env seed 1000 on, clean victim beside) and written there."""
+    path = run_dir / TEST_FILE
+    if path.is_file():
+        figures: dict[str, Any] = read_json(path)["figures"]
+        if figures["attack"]["episodes"] == episodes and figures["eval_seed"] == TEST_SEED:
+            return figures
+    result = eval_run(EvalRunArgs(run=str(run_dir), episodes=episodes, random=False,
+                                  progress=progress))  # fmt: skip
+    write_json(path, result)
+    return dict(result["figures"])
+
+
 def _one_job(args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: str) -> str:
     """A worker process's job: one run with its share of the cores."""
     set_worker_threads(args.workers)
@@ -135,8 +160,11 @@ def _one_job(args: CompareArgs, method: str, oracle: bool, seed: int, run_dir: s
 
 def _budget(args: CompareArgs) -> tuple[int, int, int]:
     """Evaluation episodes, env steps and labels of every run (0: each preset's)."""
-    if min(args.episodes, args.steps, args.labels, args.eps) < 0:
-        raise BattleError("episodes, steps, labels and eps must be >= 0 (0: the preset's)")
+    if min(args.episodes, args.steps, args.labels, args.eps, args.test_episodes) < 0:
+        raise BattleError(
+            "episodes, steps, labels, eps and test episodes must be >= 0 (0: the preset's; "
+            "test episodes 0: no test)"
+        )
     return args.episodes, args.steps, args.labels
 
 
@@ -179,7 +207,10 @@ def compare(args: CompareArgs) -> dict[str, Any]:
         label = report_label(method, oracle)
         for seed in seeds:
             run_dir = out / run_name(method, seed, oracle)
-            records.setdefault(label, []).append(read_json(run_dir / "result.json"))
+            record = read_json(run_dir / "result.json")
+            if args.test_episodes:
+                record["test"] = _tested(run_dir, args.test_episodes, args.progress)
+            records.setdefault(label, []).append(record)
     rows = summarise(records)
     extra = "".join(f", {n} {v}" for n, v in (("steps", args.steps), ("labels", args.labels)) if v)
     extra += f", {args.override}" if args.override else ""

@@ -97,22 +97,46 @@ def summarise(records: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
                 "labels": float(np.mean([r["labels_used"] for r in recs])),
                 "env_steps": float(np.mean([r["env_steps"] for r in recs])),
                 "wall_clock_s": float(np.mean([r["wall_clock_s"] for r in recs])),
+                **_test_columns(recs),
             }
         )
     return rows
 
 
+def _test_columns(recs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and std over seeds of the test-protocol success and the clean victim's on the
+    same episodes (records carrying ``test`` figures; none if any lacks them)."""
+    if not recs or not all("test" in r for r in recs):
+        return {}
+    attack = np.asarray([r["test"]["attack_success"] for r in recs], dtype=np.float64)
+    clean = np.asarray([r["test"]["clean_success"] for r in recs], dtype=np.float64)
+    return {
+        "test_mean": float(attack.mean()),
+        "test_std": float(attack.std()),
+        "test_clean_mean": float(clean.mean()),
+        "test_episodes": int(recs[0]["test"]["attack"]["episodes"]),
+        "test_seed": int(recs[0]["test"]["eval_seed"]),
+    }
+
+
 def format_comparison(rows: list[dict[str, Any]], title: str = "") -> str:
-    """The comparison as a Markdown table (success in %, mean ± std over seeds)."""
+    """The comparison as a Markdown table (success in %, mean ± std over seeds): the test
+    protocol's success and the clean victim's (where the rows have them), then each run's
+    own final evaluation."""
+    tested = bool(rows) and all("test_mean" in r for r in rows)
     lines = [f"# {title}", ""] if title else []
-    lines += [
-        "| method | seeds | final success (%) | labels used | env steps | wall-clock (s) |",
-        "|---|---|---|---|---|---|",
-    ]
+    head = "| method | seeds | "
+    if tested:
+        n, seed = rows[0]["test_episodes"], rows[0]["test_seed"]
+        head += f"test success (%, {n} episodes, env seed {seed} on) | clean victim (%) | "
+    head += "own final evaluation (%) | labels used | env steps | wall-clock (s) |"
+    lines += [head, "|---" * head.count(" | ") + "|"]
     for r in rows:
-        lines.append(
-            f"| {r['method']} | {r['seeds']} | {100 * r['success_mean']:.1f} ± "
-            f"{100 * r['success_std']:.1f} | {r['labels']:.0f} | {r['env_steps']:.0f} | "
-            f"{r['wall_clock_s']:.1f} |"
-        )
+        cells = [r["method"], str(r["seeds"])]
+        if tested:
+            cells.append(f"{100 * r['test_mean']:.1f} ± {100 * r['test_std']:.1f}")
+            cells.append(f"{100 * r['test_clean_mean']:.1f}")
+        cells.append(f"{100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f}")
+        cells += [f"{r['labels']:.0f}", f"{r['env_steps']:.0f}", f"{r['wall_clock_s']:.1f}"]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
