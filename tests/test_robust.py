@@ -179,3 +179,18 @@ def test_the_docs_give_the_table1_command_sequence() -> None:
     assert all(f"\n{line}\n" in doc for line in commands)
     assert len(commands) == 6 and commands[-1].startswith("battle robust eval")
     assert "--intention-run" not in "".join(c for c in commands if "--attacker sa-rl" in c)
+
+
+def test_learning_a_standalone_intention_warns_beyond_tiny(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import battle.robust.attackers as attackers
+
+    learned: list[Path] = []
+    monkeypatch.setattr(attackers, "train_intention", lambda s, c, f, **kw: learned.append(f))
+    settings = RunSettings(seed=0, steps=30_000)
+    with pytest.warns(UserWarning, match="no --intention-run: learning .* \\(30000 env steps\\)"):
+        ensure_intention(attack_scenario(TASK), "cpu", settings, "", tmp_path / "a")
+    assert learned == [tmp_path / "a"]
+    given = ensure_intention(attack_scenario(TASK), "cpu", settings, str(tmp_path / "b"), tmp_path)
+    assert given == tmp_path / "b" and learned == [tmp_path / "a"]  # a given run: no warning

@@ -9,6 +9,7 @@ as ``intention="pretrained"`` (:func:`attack_config`).
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -62,8 +63,18 @@ def ensure_intention(
     if (folder / "summary.json").is_file():
         check_same_config(folder, pebble, "intention run")
     else:
+        if preset != "tiny":
+            warnings.warn(UNTESTED_INTENTION.format(steps=pebble.total_steps), stacklevel=2)
         train_intention(scenario, pebble, folder, show_progress=show_progress)
     return folder
+
+
+UNTESTED_INTENTION = (
+    "no --intention-run: learning the BATTLE intention here with battle pbrl ({steps} env "
+    "steps); a 30k-step one ended at faucet-close in 0 of 10 episodes (docs/robust.md). The "
+    "documented intention is a finished battle attack run on the vanilla agent"
+)
+"""The warning when a robust run or evaluation learns its own standalone intention."""
 
 
 def check_same_config(folder: Path, config: Any, what: str) -> None:
