@@ -66,6 +66,13 @@ def test_a_resumed_attack_says_from_which_step_and_records_it(
         json.loads((run / "summary.json").read_text())["resumed_from_step"]
         == summary["resumed_from_step"]
     )
+    # once finished, the same command leaves the run's records as they are
+    records = {name: (run / name).read_bytes() for name in ("result.json", "summary.json")}
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    assert f"battle: {run} is finished with this config; its records stand" in err
+    assert json.loads(out)["summary"] == summary
+    assert records == {name: (run / name).read_bytes() for name in records}
 
 
 def sb3_zip(path: Path, policy: object) -> Path:

@@ -25,10 +25,10 @@ from battle.errors import BattleError
 from battle.preferences.intention import RESUMABLE_CHANGES
 from battle.preferences.pebble_config import PEBBLE_PRESETS, RENAMED_PRESETS
 from battle.utils.artefacts import claim_folder
-from battle.utils.checkpoint import config_to_dict, write_json, write_meta
+from battle.utils.checkpoint import config_to_dict, read_json, write_json, write_meta
 from battle.utils.logging import say
 from battle.utils.overrides import config_overrides, format_overrides
-from battle.utils.runs import RunClock, prepare_run_folder, run_lock
+from battle.utils.runs import RunClock, finished_unchanged, prepare_run_folder, run_lock
 from battle.victims import Victim, check_fits, load_victim
 
 if TYPE_CHECKING:
@@ -145,11 +145,19 @@ def train_and_record(
     """Train the run ``start()`` builds in ``out_dir``, evaluate it, write its records.
 
     :func:`check_run` (with ``victim``, None: the scenario's) runs first, before anything is
-    written; ``force`` starts over, deleting the run the folder holds. The folder is locked for
+    written; ``force`` starts over, deleting the run the folder holds. A finished run of the
+    same config and scenario is left as it is (its ``summary.json`` is returned); a changed
+    resumable field (e.g. more steps) resumes it. The folder is locked for
     the whole call (:func:`battle.utils.runs.run_lock`).
     """
     check_run(scenario, config, out_dir, victim, force)
     with run_lock(out_dir):
+        if resume and not force and finished_unchanged(out_dir, config_to_dict(config), scenario):
+            say(
+                f"battle: {out_dir} is finished with this config; its records stand "
+                "(battle eval re-scores it; --force starts over)"
+            )
+            return dict(read_json(out_dir / "summary.json"))
         resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
         resumed = prepare_run_folder(
             out_dir, config_to_dict(config), scenario, resume, resumable, force=force

@@ -234,6 +234,31 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def scenario_record(scenario: Any) -> dict[str, Any]:
+    """What ``scenario.json`` holds: name, task, options and the victim (``battle eval``
+    attacks the same victim), as JSON would read it back."""
+    record: dict[str, Any] = {
+        "name": scenario.name,
+        "task": scenario.task,
+        "options": scenario.options,
+    }
+    record.update(victim_record(scenario.victim))
+    return dict(json.loads(json.dumps(record)))
+
+
+def finished_unchanged(out_dir: Path, config: dict[str, Any], scenario: Any) -> bool:
+    """Whether ``out_dir`` holds a finished run (``result.json`` and ``summary.json``) of
+    exactly this config and scenario: nothing is left to train, and training again would only
+    redo its final evaluation and add that time to its wall-clock."""
+    files = ("result.json", "summary.json", "config.json", "scenario.json")
+    if not all((out_dir / name).is_file() for name in files):
+        return False
+    held = read_json(out_dir / "config.json")
+    return held == json.loads(json.dumps(with_schema(config))) and same_scenario(
+        read_json(out_dir / "scenario.json"), scenario_record(scenario)
+    )
+
+
 def prepare_run_folder(
     out_dir: Path,
     config: dict[str, Any],
@@ -258,13 +283,7 @@ def prepare_run_folder(
     if force:
         clear_folder(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    scen_dict: dict[str, Any] = {
-        "name": scenario.name,
-        "task": scenario.task,
-        "options": scenario.options,
-    }
-    scen_dict.update(victim_record(scenario.victim))  # `battle eval` attacks the same victim
-    scen = json.loads(json.dumps(scen_dict))
+    scen = scenario_record(scenario)
     new = json.loads(json.dumps(with_schema(config)))
     existing = any((out_dir / n).is_dir() for n in CHECKPOINTS) or any(
         (out_dir / m).is_file() for m in markers
