@@ -2,6 +2,7 @@
 
 import dataclasses
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -422,6 +423,16 @@ def test_a_battle_runs_learned_intention_can_be_reused(tmp_path: Path) -> None:
     env = scenario.make_env(0)
     obs, _ = env.reset(seed=0)
     assert act(env, obs).shape == env.action_space.shape
+    # the finished run kept its intention beside the (git-ignored) checkpoints: without them,
+    # as in a fresh clone, it still serves, and the same actor is read
+    for name in ("checkpoint", "checkpoint.old"):
+        shutil.rmtree(tmp_path / "first" / name, ignore_errors=True)
+    assert (tmp_path / "first" / "intention" / "reward_model.safetensors").is_file()
+    again = pretrained_intention(scenario, str(tmp_path / "first"))
+    np.testing.assert_array_equal(again(env, obs), act(env, obs))
+    train_battle(scenario, reuse, tmp_path / "from-kept")
+    from_kept = load_tensors(tmp_path / "from-kept" / "checkpoint" / "actor.safetensors")
+    assert all(torch.equal(given[k], from_kept[k]) for k in given)
     env.close()
     train_battle(scenario, replace(config, intention_pinned=(3,)), tmp_path / "pinned")
     with pytest.raises(BattleError, match="whole action"):

@@ -37,7 +37,7 @@ from battle.preferences import (
     train_intention,
     with_steps,
 )
-from battle.preferences.intention import pearson
+from battle.preferences.intention import KEPT_FILES, KEPT_INTENTION, pearson
 from battle.preferences.labels import LabelledPairs
 from battle.preferences.selection import disagreement_scores, entropy_scores
 from battle.preferences.teachers import myopic_returns, scripted_labels, segment_margin
@@ -505,6 +505,11 @@ def test_train_intention_tiny_run_and_resume(tmp_path: Path) -> None:
     agent, _, loaded = load_intention(out)
     assert loaded == config
     assert agent.act(np.zeros(39), deterministic=True).shape == (4,)
+    # the finished run keeps its final policy and reward model beside the checkpoint
+    for name in KEPT_FILES:
+        assert (out / KEPT_INTENTION / name).read_bytes() == (
+            out / "checkpoint" / name
+        ).read_bytes()
     # run again in the same folder: labels reloaded and counted, the budget continues; a
     # smaller buffer keeps the newest of the checkpointed transitions
     longer = replace(config, total_steps=400, max_feedback=48, buffer_size=250)

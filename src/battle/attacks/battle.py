@@ -48,6 +48,7 @@ from battle.attacks.weighting import WeightNet
 from battle.envs.scenarios import Scenario, space_dims
 from battle.errors import BattleError
 from battle.evaluation.evaluate import evaluate_policy
+from battle.preferences.intention import keep_intention
 from battle.preferences.learner import IntentionLearner
 from battle.preferences.teachers import Teacher
 from battle.utils.checkpoint import load_weights, read_json, save_weights, write_json
@@ -385,7 +386,7 @@ def train_battle(
         "combined": config.combined,
         "intention": config.intention,
     }
-    return train_and_record(
+    summary = train_and_record(
         scenario,
         config,
         out_dir,
@@ -398,6 +399,9 @@ def train_battle(
         victim=victim,
         force=force,
     )
+    if config.intention == "pebble":
+        keep_intention(out_dir)  # the run serves as an --intention-run without its checkpoint
+    return summary
 
 
 __all__ = ["TARGET_ACTOR", "BattleConfig", "BattleRun", "battle_preset", "train_battle"]

@@ -22,7 +22,6 @@ from battle.attacks.meta import Critic
 from battle.envs.scenarios import Scenario
 from battle.errors import BattleError
 from battle.preferences.learner import IntentionLearner
-from battle.utils.runs import latest_checkpoint
 from battle.victims import Victim
 
 
@@ -67,11 +66,11 @@ def check_pretrained(scenario: Scenario, run_dir: str, sac_hidden: Sequence[int]
     attack run (its intention learned by PEBBLE on the whole action, e.g. against another
     victim), checked to fit ``scenario`` and SAC widths ``sac_hidden`` (one-line errors;
     reads JSON only)."""
-    from battle.preferences.intention import intention_config
+    from battle.preferences.intention import intention_config, intention_folder
     from battle.utils.checkpoint import read_json
 
     folder = Path(run_dir)
-    ckpt = latest_checkpoint(folder) if folder.is_dir() else None
+    ckpt = intention_folder(folder) if folder.is_dir() else None
     if ckpt is None or not (folder / "summary.json").is_file():
         raise BattleError(
             f"intention_run {run_dir!r} is not a finished `battle pbrl` or `battle attack` run"

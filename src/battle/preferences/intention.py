@@ -11,7 +11,10 @@ correlation of r̂ with the teacher's reward over those episodes' steps.
 Run folder: ``config.json``, ``meta.json``, ``scenario.json``, ``metrics.jsonl``,
 ``labels.sqlite`` (every query and label, committed per round), ``checkpoint/`` (SAC
 actor/critics/temperature, reward ensemble, query pool, small state; written after every
-query round, every ``checkpoint_every`` steps and at the end) and ``summary.json``.
+query round, every ``checkpoint_every`` steps and at the end), ``summary.json`` and, once the
+run is finished, ``intention/`` (:func:`keep_intention`: the final policy and reward model
+alone, small enough to commit where checkpoints are not, so the run still serves as an
+``--intention-run`` on another machine).
 
 Resume (``train_intention`` on a folder that already holds a run) restores:
 
@@ -37,6 +40,7 @@ resume; other changes are refused.
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +57,7 @@ from battle.preferences.pebble import Pebble
 from battle.preferences.pebble_config import PebbleConfig
 from battle.preferences.reward_model import RewardEnsemble
 from battle.preferences.teachers import Teacher
+from battle.utils.artefacts import STATE_FILE
 from battle.utils.checkpoint import (
     config_from_dict,
     config_to_dict,
@@ -176,6 +181,7 @@ def train_intention(
             final = run.run(resumed, show_progress)
         finally:
             run.close()
+        keep_intention(out_dir)
         labels = run.learner.pebble.labels
         summary: dict[str, Any] = {
             "scenario": scenario.name,
@@ -290,10 +296,52 @@ class _IntentionRun:
         return final
 
 
-def load_intention(out_dir: Path, device: str = "cpu") -> tuple[SAC, RewardEnsemble, PebbleConfig]:
-    """The intention policy (SAC), reward ensemble and config of a run folder's checkpoint (a
-    ``battle pbrl`` run, or an attack run that learned its intention with PEBBLE)."""
+KEPT_INTENTION = "intention"
+"""Subfolder where a finished run keeps its final intention policy and reward model."""
+KEPT_FILES = (
+    "actor.safetensors",
+    "critic.safetensors",
+    "critic_target.safetensors",
+    "alpha.safetensors",
+    Pebble.REWARD_FILE,
+    STATE_FILE,
+)
+"""What :func:`keep_intention` copies from the last checkpoint (a few hundred kB)."""
+
+
+def keep_intention(out_dir: Path) -> Path | None:
+    """Copy the intention's policy, critics, temperature, reward model and state from the run's
+    last checkpoint into ``out_dir/intention/`` (replacing an older copy); without a checkpoint
+    the copy already there stands. Returns the folder (None: neither exists)."""
     ckpt = latest_checkpoint(out_dir)
+    kept = out_dir / KEPT_INTENTION
+    if ckpt is None:
+        return kept if (kept / STATE_FILE).is_file() else None
+    staging = out_dir / f"{KEPT_INTENTION}.tmp"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    for name in KEPT_FILES:
+        shutil.copy2(ckpt / name, staging / name)
+    shutil.rmtree(kept, ignore_errors=True)
+    staging.rename(kept)
+    return kept
+
+
+def intention_folder(out_dir: Path) -> Path | None:
+    """Where a run's intention is read from: its last checkpoint, else the copy a finished run
+    kept (:func:`keep_intention`); None: neither."""
+    ckpt = latest_checkpoint(out_dir)
+    if ckpt is not None:
+        return ckpt
+    kept = out_dir / KEPT_INTENTION
+    return kept if all((kept / name).is_file() for name in KEPT_FILES) else None
+
+
+def load_intention(out_dir: Path, device: str = "cpu") -> tuple[SAC, RewardEnsemble, PebbleConfig]:
+    """The intention policy (SAC), reward ensemble and config of a run folder (a ``battle
+    pbrl`` run, or an attack run that learned its intention with PEBBLE): from its checkpoint,
+    or the copy it kept when it finished."""
+    ckpt = intention_folder(out_dir)
     if ckpt is None:
         raise BattleError(f"{out_dir} has no intention checkpoint")
     config = _config_from_json(intention_config(read_json(out_dir / "config.json")))
