@@ -77,6 +77,19 @@ def test_bench_versus_times_a_second_variant_beside_the_first(
     assert "versus is" in capsys.readouterr().out
 
 
+def test_bench_versus_prices_both_variants_against_the_same_peer(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    pytest.importorskip("stable_baselines3")
+    argv = ["bench", "--preset", "tiny", "--iterations", "8", "--blocks", "1", "--json"]
+    assert main([*argv, "--thread-counts", "1", "--versus", "inner_every=8"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    base, other = out["threads"]["1"]["peer"], out["versus"]["threads"]["1"]["peer"]
+    assert base["sb3_step_ms"] == other["sb3_step_ms"]  # one peer, timed once per block
+    ratio = out["versus"]["threads"]["1"]["attack_step_ms"] / other["sb3_step_ms"]
+    assert other["attack_to_sb3_step"] == pytest.approx(ratio, rel=1e-2)
+
+
 def test_bench_refuses_bad_settings(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(BattleError):
         BenchConfig(threads=(0,))

@@ -229,9 +229,8 @@ def bench(config: BenchConfig) -> dict[str, Any]:
             set_threads(threads)
             for index, (variant, _) in enumerate(runs):
                 summaries[index][str(threads)] = summarise(
-                    variant, blocks[index, threads], peer if index == 0 else None,
-                    peer_step[threads],
-                )  # fmt: skip
+                    variant, blocks[index, threads], peer, peer_step[threads]
+                )
         for variant, _ in runs:
             variant.close()
     set_threads(config.threads[0])
