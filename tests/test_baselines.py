@@ -239,6 +239,8 @@ def test_compare_writes_the_table(tmp_path: Path) -> None:
     table = (tmp_path / "comparison.md").read_text()
     assert "| random |" in table and "| sa-rl |" in table and "| random-net |" in table
     assert "test success (%, 2 episodes, env seed 1000 on) | clean victim (%) |" in table
+    rows = [line for line in table.splitlines() if line.startswith("|")]
+    assert len({line.count("|") for line in rows}) == 1  # header, rule and rows align
     # each run's final adversary scored as battle eval RUN --episodes 2 --no-random scores it
     test = json.loads((tmp_path / "sa-rl-seed0" / "test.json").read_text())["figures"]
     by_eval = eval_run(EvalRunArgs(run=str(tmp_path / "sa-rl-seed0"), episodes=2, random=False))

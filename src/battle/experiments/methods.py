@@ -130,7 +130,7 @@ def format_comparison(rows: list[dict[str, Any]], title: str = "") -> str:
         n, seed = rows[0]["test_episodes"], rows[0]["test_seed"]
         head += f"test success (%, {n} episodes, env seed {seed} on) | clean victim (%) | "
     head += "own final evaluation (%) | labels used | env steps | wall-clock (s) |"
-    lines += [head, "|---" * head.count(" | ") + "|"]
+    lines += [head, "|---" * (head.count(" | ") + 1) + "|"]
     for r in rows:
         cells = [r["method"], str(r["seeds"])]
         if tested:
