@@ -316,7 +316,7 @@ def keep_intention(out_dir: Path) -> Path | None:
     ckpt = latest_checkpoint(out_dir)
     kept = out_dir / KEPT_INTENTION
     if ckpt is None:
-        return kept if (kept / STATE_FILE).is_file() else None
+        return kept if _complete(kept) else None
     staging = out_dir / f"{KEPT_INTENTION}.tmp"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
@@ -334,7 +334,12 @@ def intention_folder(out_dir: Path) -> Path | None:
     if ckpt is not None:
         return ckpt
     kept = out_dir / KEPT_INTENTION
-    return kept if all((kept / name).is_file() for name in KEPT_FILES) else None
+    return kept if _complete(kept) else None
+
+
+def _complete(kept: Path) -> bool:
+    """Whether a kept intention folder holds every file :func:`keep_intention` copies."""
+    return all((kept / name).is_file() for name in KEPT_FILES)
 
 
 def load_intention(out_dir: Path, device: str = "cpu") -> tuple[SAC, RewardEnsemble, PebbleConfig]:
