@@ -16,9 +16,14 @@ from battle.attacks.registry import RunSettings
 from battle.cli.main import main
 from battle.errors import BattleError
 from battle.robust.atla import RobustRun, round_dir, train_robust
-from battle.robust.attackers import attack_scenario, ensure_intention
+from battle.robust.attackers import (
+    attack_config,
+    attack_scenario,
+    ensure_intention,
+    train_attacker,
+)
 from battle.robust.config import PAPER_TABLE1, eval_preset, robust_preset, table1_commands
-from battle.robust.evaluate import format_table, resolve_agent
+from battle.robust.evaluate import evaluate_robust, format_table, resolve_agent
 from battle.utils.checkpoint import read_json
 from battle.utils.logging import read_metrics
 from battle.victims import load_victim
@@ -138,6 +143,31 @@ def test_eval_trains_fresh_attacks_and_writes_the_table(
     assert len(lines) == 2 and "(628 ± 486)" in lines[0] and "(503 ± 120)" in lines[0]
     assert "| door-lock | vanilla |" in table and "(-)" in table
     assert "| PA-AD | SA-RL | Average Reward | Worst case | No attack |" in table
+    # again: every cell is read back from cells/, none is scored anew
+    config = eval_preset("tiny", task=TASK, methods=("pa-ad", "sa-rl"))
+    agent_refs = agents.split(",")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr("battle.robust.evaluate.run_cell", _must_not_score)
+        again = evaluate_robust(config, agent_refs, tmp_path)
+    assert [row["cells"] for row in again["rows"]] == [row["cells"] for row in result["rows"]]
+    assert (tmp_path / "cells" / "vanilla" / "none.json").is_file()
+    # another test protocol scores anew
+    fewer = evaluate_robust(replace(config, episodes=1), agent_refs, tmp_path)
+    assert all(c["episodes"] == 1 for row in fewer["rows"] for c in row["cells"].values())
+    # a finished attack folder is not reused against another agent
+    settings = RunSettings(seed=config.seed, steps=config.attack_steps, labels=config.attack_labels)
+    with pytest.raises(BattleError, match="finished pa-ad attack on another victim"):
+        train_attacker(
+            "pa-ad",
+            attack_scenario(TASK, str(run / "agent")),
+            attack_config("pa-ad", "tiny", settings, None),
+            tmp_path / "attacks" / "vanilla" / "pa-ad",
+            "tiny",
+        )
+
+
+def _must_not_score(*args: Any, **kwargs: Any) -> dict[str, Any]:
+    raise AssertionError("a kept cell was scored again")
 
 
 def test_bad_input_is_one_line_error(

@@ -23,6 +23,7 @@ from battle.envs.scenarios import Scenario, make_scenario
 from battle.errors import BattleError
 from battle.preferences.intention import train_intention
 from battle.utils.checkpoint import config_to_dict, read_json, with_schema
+from battle.utils.runs import same_scenario, scenario_record
 
 
 def attack_scenario(task: str, victim: Path | str | None = None) -> Scenario:
@@ -98,6 +99,11 @@ def train_attacker(
     summary. A finished run of another config there is refused in one line."""
     if (out / "summary.json").is_file() and (out / "result.json").is_file():
         check_same_config(out, config, f"{attacker} attack")
+        if not same_scenario(read_json(out / "scenario.json"), scenario_record(scenario)):
+            raise BattleError(
+                f"{out} holds a finished {attacker} attack on another victim or target; "
+                "give another output folder"
+            )
         summary = read_json(out / "summary.json")
     else:
         summary = get_method(attacker).train(

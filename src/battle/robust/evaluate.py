@@ -19,8 +19,11 @@ Writes ``robust_eval.json`` and ``table1.md`` (our numbers with the paper's Tabl
 
 from __future__ import annotations
 
+import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -41,12 +44,15 @@ from battle.robust.config import (
     RobustEvalConfig,
     atla_label,
 )
-from battle.utils.checkpoint import read_json, write_json
+from battle.utils.checkpoint import file_sha256, read_json, write_json
 from battle.victims import load_victim, zoo_names
-from battle.victims.store import ZOO_DIR
+from battle.victims.store import ZOO_DIR, victim_record
 
 NO_ATTACK = "none"
 """The cell key of the agent without attack (its clean reward)."""
+
+CELLS_DIR = "cells"
+"""Subfolder of each scored cell (``cells/<agent>/<attack>.json``, see :func:`scored_cell`)."""
 
 
 def resolve_agent(ref: str, task: str) -> tuple[str, str]:
@@ -127,7 +133,9 @@ def evaluate_robust(
     """Evaluate ``agents`` (see :func:`resolve_agent`) by ``config`` into ``out``; the result.
 
     Fresh attacks go to ``out/attacks/<agent>/<method>/`` and are reused when finished there
-    (an interrupted evaluation resumes each attack run from its checkpoint).
+    (an interrupted evaluation resumes each attack run from its checkpoint); each scored cell
+    is kept in ``out/cells/<agent>/<method>.json`` and read back while nothing it depends on
+    changed.
     """
     if not agents:
         raise BattleError("give at least one agent (a victim folder, zoo name or robust run)")
@@ -192,7 +200,15 @@ def _agent_cells(
 ) -> dict[str, Any]:
     """One agent's cells: no attack, then each method trained fresh against it."""
     victim = load_victim(victim_ref)
-    cells = {NO_ATTACK: run_cell(policy=victim.act, **cell)}
+    protocol = {k: cell[k] for k in ("task", "episodes", "seed", "max_steps")}
+    key = {**victim_record(victim_ref), **protocol}
+    cells = {
+        NO_ATTACK: scored_cell(
+            out / CELLS_DIR / slug / f"{NO_ATTACK}.json",
+            key,
+            partial(run_cell, policy=victim.act, **cell),
+        )
+    }
     for method in config.methods:
         scenario = attack_scenario(config.task, victim_ref)
         attack_cfg = attack_config(method, config.preset, settings, intention)
@@ -200,10 +216,30 @@ def _agent_cells(
         attack, summary = train_attacker(
             method, scenario, attack_cfg, folder, config.preset, show_progress
         )
-        cells[method] = run_cell(policy=attacked_policy(victim, attack), **cell)
+        cells[method] = scored_cell(
+            out / CELLS_DIR / slug / f"{method}.json",
+            {**key, "attack_result_sha256": file_sha256(folder / "result.json")},
+            partial(run_cell, policy=attacked_policy(victim, attack), **cell),
+        )
         cells[method]["attack_run"] = str(folder)
         cells[method]["attack_training_success"] = summary["report"]["attack_success"]
     return cells
+
+
+def scored_cell(
+    path: Path, key: dict[str, Any], score: Callable[[], dict[str, Any]]
+) -> dict[str, Any]:
+    """A cell's figures: read back from ``path`` when it holds them for this ``key`` (the agent's
+    weights, the test protocol and, attacked, the attack run's result), else ``score()``d and
+    written there, so a resumed or repeated evaluation only scores the cells it lacks."""
+    key = json.loads(json.dumps(key))
+    if path.is_file():
+        held = read_json(path)
+        if held.get("key") == key:
+            return dict(held["cell"])
+    figures = score()
+    write_json(path, {"key": key, "cell": figures})
+    return figures
 
 
 def _row(
