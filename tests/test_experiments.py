@@ -266,17 +266,28 @@ def test_ray_executor_runs_the_spec_end_to_end(
 ) -> None:
     """One run of the tiny spec as a ray task: the same record as by hand, then skipped.
 
-    A one-CPU ray instance started here (the executor keeps a running instance): ray's own
-    start-up, not the run, is most of this test's time.
+    A one-CPU ray instance started here (the executor keeps a running instance), with the
+    executor's worker niceness: at ray's default (nice 15) the run beside the other test
+    worker took minutes. Ray's own start-up, not the run, is most of this test's time.
     """
     ray = pytest.importorskip("ray")
     local_out, _ = tiny_sweep
     spec = spec_from_dict({**TINY, "methods": ["sa-rl"]})
     names = [r.name for r in expand(spec)]
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    ray.init(
+        num_cpus=1,
+        include_dashboard=False,
+        log_to_driver=False,
+        _system_config=ex.RAY_SYSTEM_CONFIG,
+    )
     try:
         result = run_sweep(spec, tmp_path, executor="ray", num_cpus=1)
         assert ray.is_initialized()  # a running instance is left to its owner
+
+        def niceness() -> int:  # nested: ray ships it by value (tests are no package)
+            return os.nice(0)
+
+        assert ray.get(ray.remote(num_cpus=1)(niceness).remote()) == 0  # RAY_SYSTEM_CONFIG's
     finally:
         ray.shutdown()
     assert result["failed"] == {} and result["runs"] == dict.fromkeys(names, "ran")

@@ -141,10 +141,17 @@ def _run_local(
     return results
 
 
+RAY_SYSTEM_CONFIG = {"worker_niceness": 0}
+"""Ray settings of a local instance this package starts. Ray runs its workers at nice 15
+by default, and a run at nice 15 beside any busy process gets a few percent of a core (a
+tiny sweep run took 320 s instead of about 20 s beside two other jobs on 2 cores)."""
+
+
 def _run_ray(
     todo: list[RunSpec], out: Path, num_cpus: float, num_gpus: float, address: str
 ) -> list[tuple[str, str, str]]:
-    """One ray task per run; a local ray instance is started (and stopped) without ``address``.
+    """One ray task per run; a local ray instance is started (and stopped) without ``address``
+    (its workers at the niceness of :data:`RAY_SYSTEM_CONFIG`).
 
     On a cluster every node needs battle installed and ``out`` on a shared file system.
     """
@@ -157,7 +164,7 @@ def _run_ray(
         if address:
             ray.init(address=address, log_to_driver=False)
         else:
-            ray.init(include_dashboard=False, log_to_driver=False)
+            ray.init(include_dashboard=False, log_to_driver=False, _system_config=RAY_SYSTEM_CONFIG)
     try:
         remote: Any = ray.remote(num_cpus=num_cpus, num_gpus=num_gpus)(execute_run)
         refs = [(run, remote.remote(run, str(out), False)) for run in todo]
