@@ -11,10 +11,13 @@ Victims from elsewhere: trained by SB3, not by battle, then imported with
   Decision Transformer's dataset is rolled out from. RL Baselines3 Zoo's SAC settings for
   these envs: SB3's defaults (2 x 256) with 10,000 random steps.
 
-A model snapshot (networks and optimisers, no replay buffer) is written every
-``--save-every`` steps; ``--resume SNAPSHOT`` continues from one with an empty replay buffer
-that ``--random-steps`` uniformly random steps refill before updates resume (not the same as
-an uninterrupted run; ``train.json`` records each part and how it started).
+A model snapshot (networks and optimisers) is written every ``--save-every`` steps, and
+beside it the replay buffer as plain arrays (``replay_<steps>_steps.npz``, read back without
+pickle; only the latest is kept; SB3 calls back before it stores the step's own transition,
+so that one is missing). ``--resume SNAPSHOT`` continues from one: with its replay
+buffer when that file is there (updates go on at once), else with an empty buffer that
+``--random-steps`` uniformly random steps refill first (not the same as an uninterrupted run).
+``train.json`` records each part and how it started.
 
     OMP_NUM_THREADS=1 python benchmarks/victims/sb3/train_sb3.py --algo sac \
         --task window-close --steps 150000 --seed 1 --out benchmarks/victims/sb3/sac-window-close-s1
@@ -32,7 +35,7 @@ from typing import Any
 import numpy as np
 import torch
 from stable_baselines3 import SAC, TD3
-from stable_baselines3.common.callbacks import CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from stable_baselines3.common.noise import NormalActionNoise
 
 from battle.envs.locomotion import ROBOTS, make_locomotion_env
@@ -66,6 +69,47 @@ def build(args: argparse.Namespace, env: Any) -> Any:
     return TD3(action_noise=noise, **common)
 
 
+REPLAY_FIELDS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def replay_path(snapshot: Path) -> Path:
+    """The replay file beside a model snapshot ``model_<steps>_steps.zip``."""
+    return snapshot.with_name(snapshot.name.replace("model_", "replay_").replace(".zip", ".npz"))
+
+
+class ReplaySnapshots(BaseCallback):
+    """Every ``every`` steps, the replay buffer's filled rows to ``folder`` (the older removed)."""
+
+    def __init__(self, every: int, folder: Path) -> None:
+        super().__init__()
+        self.every, self.folder = every, folder
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.every == 0:  # as CheckpointCallback counts
+            buffer = self.model.replay_buffer
+            rows = buffer.buffer_size if buffer.full else buffer.pos
+            path = self.folder / f"replay_{self.num_timesteps}_steps.npz"
+            self.folder.mkdir(parents=True, exist_ok=True)
+            partial = path.with_suffix(".partial.npz")
+            np.savez(partial, **{k: getattr(buffer, k)[:rows] for k in REPLAY_FIELDS})
+            partial.replace(path)
+            for old in self.folder.glob("replay_*_steps.npz"):
+                if old != path:
+                    old.unlink()
+        return True
+
+
+def load_replay(model: Any, path: Path) -> int:
+    """Fill ``model``'s replay buffer from ``path``; the rows read."""
+    with np.load(path, allow_pickle=False) as held:
+        rows = len(held["observations"])
+        buffer = model.replay_buffer
+        for key in REPLAY_FIELDS:
+            getattr(buffer, key)[:rows] = held[key]
+    buffer.pos, buffer.full = rows % buffer.buffer_size, rows == buffer.buffer_size
+    return rows
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--algo", choices=("sac", "td3"), required=True)
@@ -74,14 +118,14 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--env-seed", type=int, default=0, help="MT1 layouts of the training env")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--save-every", type=int, default=25_000, help="model snapshots (no replay)")
+    p.add_argument("--save-every", type=int, default=25_000, help="model and replay snapshots")
     p.add_argument("--resume", type=Path, default=None, help="a snapshot zip to continue from")
     p.add_argument("--random-steps", type=int, default=10_000, help="replay refill on --resume")
     args = p.parse_args()
     torch.set_num_threads(1)
     env = make_env(args.task, args.env_seed)
     env.reset(seed=args.seed)
-    done = 0
+    done, resumed_replay = 0, False
     if args.resume is None:
         model = build(args, env)
     else:  # the snapshot is this project's own file, written by this script
@@ -89,16 +133,23 @@ def main() -> None:
         model = algo.load(args.resume, env=env, device="cpu")
         match = re.search(r"model_(\d+)_steps", args.resume.name)
         done = int(match.group(1)) if match else model.num_timesteps
-        model.learning_starts = model.num_timesteps + args.random_steps
+        replayed = replay_path(args.resume)
+        resumed_replay = replayed.is_file()
+        if resumed_replay:
+            print(f"replay buffer: {load_replay(model, replayed)} rows from {replayed}")
+            model.learning_starts = 0
+        else:
+            model.learning_starts = model.num_timesteps + args.random_steps
     start = time.time()
     args.out.mkdir(parents=True, exist_ok=True)
     snapshots = CheckpointCallback(
         args.save_every, str(args.out / "snapshots"), name_prefix="model"
     )
+    replays = ReplaySnapshots(args.save_every, args.out / "snapshots")
     model.learn(
         total_timesteps=args.steps - done,
         log_interval=None,
-        callback=snapshots,
+        callback=CallbackList([snapshots, replays]),
         reset_num_timesteps=args.resume is None,
     )
     model.save(args.out / "model.zip")
@@ -118,7 +169,7 @@ def main() -> None:
             "to_step": args.steps,
             "seconds": round(time.time() - start, 1),
             "command": command,
-            "resumed_with_empty_replay": args.resume is not None,
+            "resumed_with_empty_replay": args.resume is not None and not resumed_replay,
         }
     )
     record_path.write_text(json.dumps(record, indent=2) + "\n")
