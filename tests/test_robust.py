@@ -143,11 +143,13 @@ def test_eval_trains_fresh_attacks_and_writes_the_table(
     assert len(lines) == 2 and "(628 ± 486)" in lines[0] and "(503 ± 120)" in lines[0]
     assert "| door-lock | vanilla |" in table and "(-)" in table
     assert "| PA-AD | SA-RL | Average Reward | Worst case | No attack |" in table
-    # again: every cell is read back from cells/, none is scored anew
+    # again: every cell is read back from cells/, none is scored anew and no attack is loaded
+    # (committed records keep no checkpoint)
     config = eval_preset("tiny", task=TASK, methods=("pa-ad", "sa-rl"))
     agent_refs = agents.split(",")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr("battle.robust.evaluate.run_cell", _must_not_score)
+        mp.setattr("battle.robust.evaluate.train_attacker", _must_not_score)
         again = evaluate_robust(config, agent_refs, tmp_path)
     assert [row["cells"] for row in again["rows"]] == [row["cells"] for row in result["rows"]]
     assert (tmp_path / "cells" / "vanilla" / "none.json").is_file()
@@ -167,7 +169,7 @@ def test_eval_trains_fresh_attacks_and_writes_the_table(
 
 
 def _must_not_score(*args: Any, **kwargs: Any) -> dict[str, Any]:
-    raise AssertionError("a kept cell was scored again")
+    raise AssertionError("a kept cell was scored (or its attack loaded) again")
 
 
 def test_bad_input_is_one_line_error(

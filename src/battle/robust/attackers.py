@@ -97,19 +97,28 @@ def train_attacker(
 ) -> tuple[Attack, dict[str, Any]]:
     """Train (or resume, or reuse a finished) attack run in ``out``; the loaded attack and its
     summary. A finished run of another config there is refused in one line."""
-    if (out / "summary.json").is_file() and (out / "result.json").is_file():
-        check_same_config(out, config, f"{attacker} attack")
-        if not same_scenario(read_json(out / "scenario.json"), scenario_record(scenario)):
-            raise BattleError(
-                f"{out} holds a finished {attacker} attack on another victim or target; "
-                "give another output folder"
-            )
-        summary = read_json(out / "summary.json")
-    else:
+    summary = finished_attack(attacker, scenario, config, out)
+    if summary is None:
         summary = get_method(attacker).train(
             scenario, config, out, show_progress=show_progress, preset=preset
         )
     return load_attack(out)[2], summary
+
+
+def finished_attack(
+    attacker: str, scenario: Scenario, config: AttackConfig, out: Path
+) -> dict[str, Any] | None:
+    """The summary of the finished attack run in ``out`` (None: none finished there); one of
+    another config, victim or target is refused in one line."""
+    if not ((out / "summary.json").is_file() and (out / "result.json").is_file()):
+        return None
+    check_same_config(out, config, f"{attacker} attack")
+    if not same_scenario(read_json(out / "scenario.json"), scenario_record(scenario)):
+        raise BattleError(
+            f"{out} holds a finished {attacker} attack on another victim or target; "
+            "give another output folder"
+        )
+    return dict(read_json(out / "summary.json"))
 
 
 __all__ = [
@@ -117,5 +126,6 @@ __all__ = [
     "attack_scenario",
     "check_same_config",
     "ensure_intention",
+    "finished_attack",
     "train_attacker",
 ]

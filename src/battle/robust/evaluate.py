@@ -21,9 +21,7 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
 from dataclasses import asdict
-from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +34,13 @@ from battle.envs.metaworld import OPPOSITE, make_metaworld_env, task_success
 from battle.errors import BattleError
 from battle.evaluation.evaluate import Policy
 from battle.robust.atla import AGENT_DIR, INTENTION_DIR
-from battle.robust.attackers import attack_config, attack_scenario, ensure_intention, train_attacker
+from battle.robust.attackers import (
+    attack_config,
+    attack_scenario,
+    ensure_intention,
+    finished_attack,
+    train_attacker,
+)
 from battle.robust.config import (
     ATTACKERS,
     PAPER_TABLE1,
@@ -52,7 +56,7 @@ NO_ATTACK = "none"
 """The cell key of the agent without attack (its clean reward)."""
 
 CELLS_DIR = "cells"
-"""Subfolder of each scored cell (``cells/<agent>/<attack>.json``, see :func:`scored_cell`)."""
+"""Subfolder of each scored cell (``cells/<agent>/<attack>.json``, see :func:`keep_cell`)."""
 
 
 def resolve_agent(ref: str, task: str) -> tuple[str, str]:
@@ -202,44 +206,50 @@ def _agent_cells(
     victim = load_victim(victim_ref)
     protocol = {k: cell[k] for k in ("task", "episodes", "seed", "max_steps")}
     key = {**victim_record(victim_ref), **protocol}
-    cells = {
-        NO_ATTACK: scored_cell(
-            out / CELLS_DIR / slug / f"{NO_ATTACK}.json",
-            key,
-            partial(run_cell, policy=victim.act, **cell),
-        )
-    }
+    where = out / CELLS_DIR / slug
+    clean = kept_cell(where / f"{NO_ATTACK}.json", key)
+    if clean is None:
+        clean = keep_cell(where / f"{NO_ATTACK}.json", key, run_cell(policy=victim.act, **cell))
+    cells = {NO_ATTACK: clean}
     for method in config.methods:
         scenario = attack_scenario(config.task, victim_ref)
         attack_cfg = attack_config(method, config.preset, settings, intention)
         folder = out / "attacks" / slug / method
-        attack, summary = train_attacker(
-            method, scenario, attack_cfg, folder, config.preset, show_progress
-        )
-        cells[method] = scored_cell(
-            out / CELLS_DIR / slug / f"{method}.json",
-            {**key, "attack_result_sha256": file_sha256(folder / "result.json")},
-            partial(run_cell, policy=attacked_policy(victim, attack), **cell),
-        )
+        summary = finished_attack(method, scenario, attack_cfg, folder)
+        held = None if summary is None else kept_cell(where / f"{method}.json", _with(key, folder))
+        if held is None:  # not scored yet: the attack is trained or loaded (its checkpoint)
+            attack, summary = train_attacker(
+                method, scenario, attack_cfg, folder, config.preset, show_progress
+            )
+            figures = run_cell(policy=attacked_policy(victim, attack), **cell)
+            held = keep_cell(where / f"{method}.json", _with(key, folder), figures)
+        assert summary is not None
+        cells[method] = held
         cells[method]["attack_run"] = str(folder)
         cells[method]["attack_training_success"] = summary["report"]["attack_success"]
     return cells
 
 
-def scored_cell(
-    path: Path, key: dict[str, Any], score: Callable[[], dict[str, Any]]
-) -> dict[str, Any]:
-    """A cell's figures: read back from ``path`` when it holds them for this ``key`` (the agent's
-    weights, the test protocol and, attacked, the attack run's result), else ``score()``d and
-    written there, so a resumed or repeated evaluation only scores the cells it lacks."""
-    key = json.loads(json.dumps(key))
-    if path.is_file():
-        held = read_json(path)
-        if held.get("key") == key:
-            return dict(held["cell"])
-    figures = score()
-    write_json(path, {"key": key, "cell": figures})
-    return figures
+def _with(key: dict[str, Any], attack_run: Path) -> dict[str, Any]:
+    """An attacked cell's key: the agent's and the protocol's, and the attack run's result."""
+    return {**key, "attack_result_sha256": file_sha256(attack_run / "result.json")}
+
+
+def kept_cell(path: Path, key: dict[str, Any]) -> dict[str, Any] | None:
+    """The figures :func:`keep_cell` wrote to ``path`` for this ``key`` (None: none, or for
+    another key). A repeated or resumed evaluation scores only the cells it lacks, and needs
+    no attack checkpoint for a cell kept here (committed records have none)."""
+    if not path.is_file():
+        return None
+    held = read_json(path)
+    return dict(held["cell"]) if held.get("key") == json.loads(json.dumps(key)) else None
+
+
+def keep_cell(path: Path, key: dict[str, Any], figures: dict[str, Any]) -> dict[str, Any]:
+    """Write a cell's ``figures`` to ``path`` with the ``key`` they hold for (the agent's
+    weights, the test protocol and, attacked, the attack run's result); the figures."""
+    write_json(path, {"key": json.loads(json.dumps(key)), "cell": figures})
+    return dict(figures)
 
 
 def _row(
