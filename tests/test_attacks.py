@@ -276,6 +276,15 @@ def test_cli_attack_then_eval(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert code == 2 and "no snapshot at step 999999" in capsys.readouterr().err
     code = main(["eval", str(tmp_path / "missing")])
     assert code == 2 and "does not exist" in capsys.readouterr().err
+    # the finished run kept its final adversary: re-scored alike without its checkpoints
+    assert [p.name for p in (run / "attack").iterdir()] == ["adversary.safetensors"]
+    argv = ["eval", str(run), "--episodes", "1", "--no-random", "--no-progress", "--json"]
+    assert main(argv) == 0
+    with_checkpoint = json.loads(capsys.readouterr().out)["figures"]["attack"]
+    for name in ("checkpoint", "checkpoint.old"):
+        shutil.rmtree(run / name, ignore_errors=True)
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["figures"]["attack"] == with_checkpoint
 
 
 def test_evaluation_record_replaces_the_success_figures_only() -> None:

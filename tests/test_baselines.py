@@ -1,6 +1,7 @@
 """SA-RL, PA-AD and Random baselines: budget, save/load, determinism, tiny runs, compare."""
 
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ from battle.attacks.pa_ad import PAADAttack, actor_delta, load_pa_ad, train_pa_a
 from battle.attacks.ppo_attack import PPOAttack
 from battle.attacks.rl_config import PAADActorConfig, RLAttackConfig, rl_attack_preset
 from battle.attacks.sa_rl import SARLAttack, load_sa_rl, train_sa_rl
+from battle.attacks.saved import load_attack
 from battle.attacks.threat import ThreatModel, check_budget
 from battle.cli.compare import CompareArgs, compare
 from battle.cli.evaluate import EvalRunArgs, eval_run
@@ -186,6 +188,15 @@ def test_tiny_run_is_deterministic_resumes_and_writes_result(method: str, tmp_pa
     assert any("final/attack_success" in r for r in rows)
     for name in ("summary.json", "config.json", "meta.json", "checkpoint/optimizer.safetensors"):
         assert (out / name).is_file()
+    # the final attack is kept beside the records: loaded alike without the checkpoints
+    kept = {p.name for p in (out / "attack").iterdir()}
+    assert kept == {"policy.safetensors", "attack.json"}
+    _, victim, attack = load_attack(out)
+    obs = torch.randn(3, victim.obs_dim, generator=torch.Generator().manual_seed(0))
+    before = perturb(attack, obs)
+    for name in ("checkpoint", "checkpoint.old"):
+        shutil.rmtree(out / name, ignore_errors=True)
+    assert torch.equal(perturb(load_attack(out)[2], obs), before)
     with pytest.raises(BattleError):  # a changed PPO config cannot resume
         TRAIN[method](scenario, replace(_tiny(), ppo=replace(_tiny().ppo, lr=1.0)), out)
 

@@ -8,15 +8,36 @@ from typing import Any, TypeVar
 
 from battle.attacks.adversary import ADVERSARY_FILE, Adversary
 from battle.attacks.config import BattleConfig
+from battle.attacks.ppo_attack import PPOAttack
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.utils.checkpoint import config_from_dict, read_json
-from battle.utils.runs import latest_checkpoint
+from battle.utils.runs import keep_from_checkpoint, latest_checkpoint
 from battle.utils.seeding import resolve_device
 from battle.victims import load_victim
 from battle.victims.store import check_victim_hash
 
 T = TypeVar("T")
+
+KEPT_ATTACK = "attack"
+"""The subfolder where a finished run keeps its final attack (:func:`keep_attack`)."""
+KEPT_ATTACK_FILES = (ADVERSARY_FILE, PPOAttack.POLICY_FILE, PPOAttack.SETTINGS_FILE)
+"""The checkpoint files the methods' loaders read (BATTLE's adversary; a PPO attack's policy
+and settings): a few hundred kB that a run keeps of its checkpoint when it finishes."""
+
+
+def keep_attack(run: Path) -> Path | None:
+    """Copy the final attack's files from ``run``'s last checkpoint into ``run/attack/``, so a
+    finished run is re-scored (``battle eval``) without its git-ignored checkpoint; the folder
+    (None: nothing to keep, e.g. an untrained control)."""
+    return keep_from_checkpoint(run, KEPT_ATTACK_FILES, KEPT_ATTACK)
+
+
+def attack_checkpoint(run: Path) -> Path | None:
+    """Where ``run``'s trained attack is read from: its last checkpoint, else the copy the
+    finished run kept (:func:`keep_attack`); None: neither."""
+    kept = run / KEPT_ATTACK
+    return latest_checkpoint(run) or (kept if kept.is_dir() and any(kept.iterdir()) else None)
 
 
 def run_config(run: Path, config_type: type[T]) -> T:
@@ -42,7 +63,7 @@ def load_attack(run: Path, checkpoint: Path | None = None) -> tuple[Any, Any, An
         if scen.get("victim_sha256"):  # and the weights it had then (older folders: none)
             check_victim_hash(str(scen["victim"]), str(scen["victim_sha256"]), f"{run}")
     method = get_method(read_json(run / "meta.json").get("method", "battle"))
-    ckpt = checkpoint or latest_checkpoint(run)
+    ckpt = checkpoint or attack_checkpoint(run)
     if ckpt is None and method.learns:
         raise BattleError(f"{run} has no checkpoint yet")
     device = resolve_device("cpu")

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from battle.attacks.base import Attack, evaluate_attack
 from battle.attacks.records import write_record
+from battle.attacks.saved import keep_attack
 from battle.envs.scenarios import Scenario
 from battle.errors import BattleError
 from battle.preferences.intention import RESUMABLE_CHANGES
@@ -157,6 +158,7 @@ def train_and_record(
                 f"battle: {out_dir} is finished with this config; its records stand "
                 "(battle eval re-scores it; --force starts over)"
             )
+            keep_attack(out_dir)
             return dict(read_json(out_dir / "summary.json"))
         resumable = {f"pebble.{k}" for k in RESUMABLE_CHANGES} | {"attack_eval_episodes"}
         resumed = prepare_run_folder(
@@ -182,6 +184,7 @@ def train_and_record(
             extras = run.summary_extras()
         finally:
             run.close()
+        keep_attack(out_dir)  # re-scored without the git-ignored checkpoint
         wall = round(run.clock.elapsed(), 1)  # summed over invocations
         summary = {
             "method": method,

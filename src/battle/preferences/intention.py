@@ -40,7 +40,6 @@ resume; other changes are refused.
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +67,7 @@ from battle.utils.checkpoint import (
 from battle.utils.logging import MetricsLog, progress, say
 from battle.utils.runs import (
     RunClock,
+    keep_from_checkpoint,
     latest_checkpoint,
     prepare_run_folder,
     run_lock,
@@ -313,18 +313,8 @@ def keep_intention(out_dir: Path) -> Path | None:
     """Copy the intention's policy, critics, temperature, reward model and state from the run's
     last checkpoint into ``out_dir/intention/`` (replacing an older copy); without a checkpoint
     the copy already there stands. Returns the folder (None: neither exists)."""
-    ckpt = latest_checkpoint(out_dir)
-    kept = out_dir / KEPT_INTENTION
-    if ckpt is None:
-        return kept if _complete(kept) else None
-    staging = out_dir / f"{KEPT_INTENTION}.tmp"
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir()
-    for name in KEPT_FILES:
-        shutil.copy2(ckpt / name, staging / name)
-    shutil.rmtree(kept, ignore_errors=True)
-    staging.rename(kept)
-    return kept
+    kept = keep_from_checkpoint(out_dir, KEPT_FILES, KEPT_INTENTION)
+    return kept if kept is not None and _complete(kept) else None
 
 
 def intention_folder(out_dir: Path) -> Path | None:

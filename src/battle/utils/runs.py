@@ -168,6 +168,26 @@ def latest_checkpoint(out_dir: Path) -> Path | None:
     return None
 
 
+def keep_from_checkpoint(out_dir: Path, names: Iterable[str], kept: str) -> Path | None:
+    """Copy the files ``names`` that the run's last checkpoint holds into ``out_dir/kept/``
+    (replacing an older copy), so a finished run stays usable without its git-ignored
+    checkpoint; without a checkpoint, or with none of the files in it, the copy already there
+    stands. Returns the kept folder (None: none)."""
+    folder = out_dir / kept
+    ckpt = latest_checkpoint(out_dir)
+    present = [n for n in names if ckpt is not None and (ckpt / n).is_file()]
+    if ckpt is None or not present:
+        return folder if folder.is_dir() and any(folder.iterdir()) else None
+    staging = out_dir / f"{kept}.tmp"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir()
+    for name in present:
+        shutil.copy2(ckpt / name, staging / name)
+    shutil.rmtree(folder, ignore_errors=True)
+    staging.rename(folder)
+    return folder
+
+
 def save_checkpoint(out_dir: Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(folder)`` on a fresh folder, then swap it in as ``checkpoint/``.
 
