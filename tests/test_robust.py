@@ -23,7 +23,7 @@ from battle.robust.attackers import (
     train_attacker,
 )
 from battle.robust.config import PAPER_TABLE1, eval_preset, robust_preset, table1_commands
-from battle.robust.evaluate import evaluate_robust, format_table, resolve_agent
+from battle.robust.evaluate import evaluate_robust, format_table, resolve_agent, run_cell
 from battle.utils.checkpoint import read_json
 from battle.utils.logging import read_metrics
 from battle.victims import load_victim
@@ -226,3 +226,19 @@ def test_learning_a_standalone_intention_warns_beyond_tiny(
     assert learned == [tmp_path / "a"]
     given = ensure_intention(attack_scenario(TASK), "cpu", settings, str(tmp_path / "b"), tmp_path)
     assert given == tmp_path / "b" and learned == [tmp_path / "a"]  # a given run: no warning
+
+
+def test_a_cell_does_not_depend_on_the_cells_before_it() -> None:
+    """Every cell sees the same layouts: one env reused across cells would go on drawing
+    layouts where the cell before stopped (reset(seed=...) does not restart them)."""
+
+    def still(obs: np.ndarray) -> np.ndarray:
+        return np.zeros(4)
+
+    def shove(obs: np.ndarray) -> np.ndarray:
+        return np.ones(4)
+
+    first = run_cell(TASK, still, episodes=3, seed=1000, max_steps=3)
+    run_cell(TASK, shove, episodes=5, seed=1000, max_steps=3)
+    assert run_cell(TASK, still, episodes=3, seed=1000, max_steps=3) == first
+    assert run_cell(TASK, still, episodes=3, seed=1001, max_steps=3) != first

@@ -55,6 +55,10 @@ from battle.victims.store import ZOO_DIR, victim_record
 NO_ATTACK = "none"
 """The cell key of the agent without attack (its clean reward)."""
 
+CELL_PROTOCOL = 2
+"""How a cell is scored, in its kept key: 2, each cell in a fresh env (:func:`run_cell`); the
+cells of version 1 shared one env, so each saw other layouts than the one before."""
+
 CELLS_DIR = "cells"
 """Subfolder of each scored cell (``cells/<agent>/<attack>.json``, see :func:`keep_cell`)."""
 
@@ -90,16 +94,26 @@ def resolve_agent(ref: str, task: str) -> tuple[str, str]:
 
 
 def run_cell(
-    env: gym.Env,
     task: str,
     policy: Policy,
     episodes: int,
     seed: int,
     max_steps: int = 0,
 ) -> dict[str, Any]:
-    """``episodes`` episodes of ``policy`` in ``env`` (``task``'s, reset with ``seed`` first, so
-    every cell sees the same layouts): reward mean/std, own success (any step), the opposite
-    task's success (last step)."""
+    """``episodes`` episodes of ``policy`` in a fresh env of ``task`` built from ``seed`` (so
+    every cell sees the same layouts: a Meta-World env reused across cells goes on drawing
+    layouts where the last cell stopped, ``reset(seed=...)`` notwithstanding): reward
+    mean/std, own success (any step), the opposite task's success (last step)."""
+    env = make_metaworld_env(task, seed)
+    try:
+        return _episodes(env, task, policy, episodes, seed, max_steps)
+    finally:
+        env.close()
+
+
+def _episodes(
+    env: gym.Env, task: str, policy: Policy, episodes: int, seed: int, max_steps: int
+) -> dict[str, Any]:
     target = OPPOSITE[task]
     returns, own, hit = [], [], []
     for ep in range(episodes):
@@ -167,18 +181,14 @@ def evaluate_robust(
             show_progress,
         )
     rows, taken = [], set[str]()
-    env = make_metaworld_env(config.task, config.eval_seed)
-    cell = {"env": env, "task": config.task, "episodes": config.episodes}
+    cell = {"task": config.task, "episodes": config.episodes}
     cell.update(seed=config.eval_seed, max_steps=config.max_steps)
-    try:
-        for ref, (label, victim_ref) in zip(agents, resolved, strict=True):
-            slug = _slug(label, taken)
-            cells = _agent_cells(
-                config, slug, victim_ref, intention, settings, cell, out, show_progress
-            )
-            rows.append(_row(config.task, ref, label, cells, config.methods))
-    finally:
-        env.close()
+    for ref, (label, victim_ref) in zip(agents, resolved, strict=True):
+        slug = _slug(label, taken)
+        cells = _agent_cells(
+            config, slug, victim_ref, intention, settings, cell, out, show_progress
+        )
+        rows.append(_row(config.task, ref, label, cells, config.methods))
     result = {
         "config": asdict(config),
         "agents": agents,
@@ -204,8 +214,7 @@ def _agent_cells(
 ) -> dict[str, Any]:
     """One agent's cells: no attack, then each method trained fresh against it."""
     victim = load_victim(victim_ref)
-    protocol = {k: cell[k] for k in ("task", "episodes", "seed", "max_steps")}
-    key = {**victim_record(victim_ref), **protocol}
+    key = {**victim_record(victim_ref), **cell, "cell_protocol": CELL_PROTOCOL}
     where = out / CELLS_DIR / slug
     clean = kept_cell(where / f"{NO_ATTACK}.json", key)
     if clean is None:
