@@ -12,7 +12,7 @@ from battle.attacks.ppo_attack import PPOAttack
 from battle.envs.scenarios import make_scenario
 from battle.errors import BattleError
 from battle.utils.checkpoint import config_from_dict, read_json
-from battle.utils.runs import keep_from_checkpoint, latest_checkpoint
+from battle.utils.runs import keep_from_checkpoint, kept_folder, latest_checkpoint
 from battle.utils.seeding import resolve_device
 from battle.victims import load_victim
 from battle.victims.store import check_victim_hash
@@ -36,8 +36,7 @@ def keep_attack(run: Path) -> Path | None:
 def attack_checkpoint(run: Path) -> Path | None:
     """Where ``run``'s trained attack is read from: its last checkpoint, else the copy the
     finished run kept (:func:`keep_attack`); None: neither."""
-    kept = run / KEPT_ATTACK
-    return latest_checkpoint(run) or (kept if kept.is_dir() and any(kept.iterdir()) else None)
+    return latest_checkpoint(run) or kept_folder(run, KEPT_ATTACK)
 
 
 def run_config(run: Path, config_type: type[T]) -> T:

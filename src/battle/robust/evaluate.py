@@ -225,13 +225,15 @@ def _agent_cells(
         attack_cfg = attack_config(method, config.preset, settings, intention)
         folder = out / "attacks" / slug / method
         summary = finished_attack(method, scenario, attack_cfg, folder)
-        held = None if summary is None else kept_cell(where / f"{method}.json", _with(key, folder))
+        held = None
+        if summary is not None:
+            held = kept_cell(where / f"{method}.json", _attacked_key(key, folder))
         if held is None:  # not scored yet: the attack is trained or loaded (its checkpoint)
             attack, summary = train_attacker(
                 method, scenario, attack_cfg, folder, config.preset, show_progress
             )
             figures = run_cell(policy=attacked_policy(victim, attack), **cell)
-            held = keep_cell(where / f"{method}.json", _with(key, folder), figures)
+            held = keep_cell(where / f"{method}.json", _attacked_key(key, folder), figures)
         assert summary is not None
         cells[method] = held
         cells[method]["attack_run"] = str(folder)
@@ -239,7 +241,7 @@ def _agent_cells(
     return cells
 
 
-def _with(key: dict[str, Any], attack_run: Path) -> dict[str, Any]:
+def _attacked_key(key: dict[str, Any], attack_run: Path) -> dict[str, Any]:
     """An attacked cell's key: the agent's and the protocol's, and the attack run's result."""
     return {**key, "attack_result_sha256": file_sha256(attack_run / "result.json")}
 

@@ -177,7 +177,7 @@ def keep_from_checkpoint(out_dir: Path, names: Iterable[str], kept: str) -> Path
     ckpt = latest_checkpoint(out_dir)
     present = [n for n in names if ckpt is not None and (ckpt / n).is_file()]
     if ckpt is None or not present:
-        return folder if folder.is_dir() and any(folder.iterdir()) else None
+        return kept_folder(out_dir, kept)
     staging = out_dir / f"{kept}.tmp"
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir()
@@ -186,6 +186,12 @@ def keep_from_checkpoint(out_dir: Path, names: Iterable[str], kept: str) -> Path
     shutil.rmtree(folder, ignore_errors=True)
     staging.rename(folder)
     return folder
+
+
+def kept_folder(out_dir: Path, kept: str) -> Path | None:
+    """``out_dir/kept/`` if :func:`keep_from_checkpoint` left files there, else None."""
+    folder = out_dir / kept
+    return folder if folder.is_dir() and any(folder.iterdir()) else None
 
 
 def save_checkpoint(out_dir: Path, write: Callable[[Path], None]) -> Path:
