@@ -211,6 +211,12 @@ def test_the_docs_give_the_table1_command_sequence() -> None:
     assert all(f"\n{line}\n" in doc for line in commands)
     assert len(commands) == 6 and commands[-1].startswith("battle robust eval")
     assert "--intention-run" not in "".join(c for c in commands if "--attacker sa-rl" in c)
+    shared = "runs/table1-cpu/x-seed0/intention"
+    later = table1_commands(TASK, "cpu", 1, intention_run=shared)
+    assert len(later) == 5 and not any(c.startswith("battle attack") for c in later)
+    assert [c for c in later if shared in c] == [later[1], later[-1]]  # BATTLE-ATLA and eval
+    seed1 = table1_commands("faucet-open", "cpu", 1, "runs/table1-cpu/faucet-open-seed0/intention")
+    assert all(f"\n{line}\n" in doc for line in seed1)
 
 
 def test_learning_a_standalone_intention_warns_beyond_tiny(

@@ -279,7 +279,9 @@ PAPER_TABLE1_AVERAGE: dict[str, dict[str, float]] = {
 """The paper's per-agent average over the three attacks (Table 7's last column)."""
 
 
-def table1_commands(task: str, preset: str = "cpu", seed: int = 0) -> list[str]:
+def table1_commands(
+    task: str, preset: str = "cpu", seed: int = 0, intention_run: str = ""
+) -> list[str]:
     """The command sequence of one Table 1 task at ``preset`` (docs/robust.md lists it): the
     vanilla agent (the robust agents' recipe and SAC budget, no attacker), a BATTLE attack on
     it whose learned intention every BATTLE phase and fresh BATTLE attack then reuses, the
@@ -290,21 +292,30 @@ def table1_commands(task: str, preset: str = "cpu", seed: int = 0) -> list[str]:
     30k steps), while BATTLE's own intention, exploring through the attacked victim, reached it
     (docs/robust.md). The three robust runs are independent of each other, so two cores run
     them two at a time.
+
+    ``intention_run``: a finished run whose intention to reuse instead (for example the first
+    seed's ``intention``: the intention acts in the env, not through the agent, so one policy of
+    the target behaviour serves every seed); the sequence then has no attack of its own on the
+    vanilla agent.
     """
     robust = robust_preset(preset, task=check_task(task), seed=seed)
     base = f"runs/table1-{preset}/{task}-seed{seed}"
     common = f"--task {task} --preset {preset} --seed {seed}"
     agents = [f"{base}/vanilla", *(f"{base}/{a}-atla" for a in ATTACKERS)]
+    intention = intention_run or f"{base}/intention"
+    learn_intention = (
+        f"battle attack --scenario opposite --task {OPPOSITE[task]} --victim {base}/vanilla "
+        f"--preset {preset} --seed {seed} --out {intention}"
+    )
     return [
         f"battle victim train {common} --sac-steps {robust.total_agent_steps} --out {base}/vanilla",
-        f"battle attack --scenario opposite --task {OPPOSITE[task]} --victim {base}/vanilla "
-        f"--preset {preset} --seed {seed} --out {base}/intention",
+        *([] if intention_run else [learn_intention]),
         *(
             f"battle robust train --attacker {a} {common} "
-            + (f"--intention-run {base}/intention " if a == "battle" else "")
+            + (f"--intention-run {intention} " if a == "battle" else "")
             + f"--out {base}/{a}-atla"
             for a in ATTACKERS
         ),
-        f"battle robust eval {common} --intention-run {base}/intention "
+        f"battle robust eval {common} --intention-run {intention} "
         f"--agents {','.join(agents)} --out {base}/eval",
     ]
