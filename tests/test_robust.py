@@ -151,7 +151,9 @@ def test_eval_trains_fresh_attacks_and_writes_the_table(
         mp.setattr("battle.robust.evaluate.run_cell", _must_not_score)
         mp.setattr("battle.robust.evaluate.train_attacker", _must_not_score)
         again = evaluate_robust(config, agent_refs, tmp_path)
+        alone = evaluate_robust(config, agent_refs[1:], tmp_path)  # a split: the same folders
     assert [row["cells"] for row in again["rows"]] == [row["cells"] for row in result["rows"]]
+    assert alone["rows"][0]["cells"] == rows["vanilla"]["cells"]
     assert (tmp_path / "cells" / "vanilla" / "none.json").is_file()
     # another test protocol scores anew
     fewer = evaluate_robust(replace(config, episodes=1), agent_refs, tmp_path)
