@@ -146,6 +146,10 @@ COMMANDS: tuple[Command, ...] = (
         "robust eval", _CLI + "robust:RobustEvalArgs", _CLI + "robust:robust_eval",
         _CLI + "robust:format_eval",
     ),
+    Command(
+        "robust median", _CLI + "robust:RobustMedianArgs", _CLI + "robust:robust_median",
+        _CLI + "robust:format_median_result",
+    ),
 )  # fmt: skip
 
 GROUPS = {
@@ -153,7 +157,8 @@ GROUPS = {
     "scenario": "scenarios: list, clean baseline",
     "label": "preference labels: serve the labelling page of a --teacher human run, import "
     "answers to it, export a run's labels as a file --teacher file replays",
-    "robust": "robust training against an attacker (ATLA) and the Table 1 evaluation",
+    "robust": "robust training against an attacker (ATLA), the Table 1 evaluation and its "
+    "median agent over seeds",
 }
 
 

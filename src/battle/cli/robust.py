@@ -19,7 +19,8 @@ class RobustTrainArgs:
     task: str = "door-lock"
     """The agent's own Meta-World task; the attacks aim at its opposite."""
     preset: str = "cpu"
-    """tiny (tests), cpu (one Table 1 task in about 3 h on 2 cores, estimated) or paper."""
+    """tiny (tests), cpu (a Table 1 task's sequence measured at 8.9 core-hours, docs/robust.md)
+    or paper."""
     rounds: int | None = None
     """Rounds (agent phase, then attacker phase; the last round has no attacker phase);
     unset: the preset's."""
@@ -179,3 +180,43 @@ def format_eval(r: dict[str, Any]) -> str:
 
     folder = r["run_folder"]
     return f"{format_table(r)}\nwrote {folder}/robust_eval.json and {folder}/table1.md"
+
+
+@dataclass(frozen=True)
+class RobustMedianArgs:
+    """Table 1 over seeds: each model's median agent by worst-case reward (ATLA's report)."""
+
+    evals: str = ""
+    """Comma-separated `battle robust eval` output folders (one per seed) of the same task,
+    attacks and models."""
+    out: str = ""
+    """Folder for robust_median.json and table1-median.md (required)."""
+
+
+def robust_median(args: RobustMedianArgs) -> dict[str, Any]:
+    from battle.robust.median import format_median, median_table
+    from battle.utils.checkpoint import read_json, write_json
+
+    folders = [Path(f.strip()) for f in args.evals.split(",") if f.strip()]
+    if not folders:
+        raise BattleError("give --evals: comma-separated battle robust eval folders")
+    if not args.out:
+        raise BattleError("give --out: the folder for the median table")
+    out = Path(args.out)
+    for f in folders:
+        if not (f / "robust_eval.json").is_file():
+            raise BattleError(f"{f} has no robust_eval.json (not a finished battle robust eval)")
+    result = median_table(
+        [read_json(f / "robust_eval.json") for f in folders], [str(f) for f in folders]
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "robust_median.json", result)
+    (out / "table1-median.md").write_text(format_median(result))
+    return {"run_folder": str(out), **result}
+
+
+def format_median_result(r: dict[str, Any]) -> str:
+    from battle.robust.median import format_median
+
+    folder = r["run_folder"]
+    return f"{format_median(r)}\nwrote {folder}/robust_median.json and {folder}/table1-median.md"
