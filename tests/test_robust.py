@@ -236,7 +236,7 @@ def test_learning_a_standalone_intention_warns_beyond_tiny(
     assert given == tmp_path / "b" and learned == [tmp_path / "a"]  # a given run: no warning
 
 
-def test_a_cell_does_not_depend_on_the_cells_before_it() -> None:
+def test_a_cell_does_not_depend_on_the_cells_before_it(capsys: pytest.CaptureFixture[str]) -> None:
     """Every cell sees the same layouts: one env reused across cells would go on drawing
     layouts where the cell before stopped (reset(seed=...) does not restart them)."""
 
@@ -250,3 +250,5 @@ def test_a_cell_does_not_depend_on_the_cells_before_it() -> None:
     run_cell(TASK, shove, episodes=5, seed=1000, max_steps=3)
     assert run_cell(TASK, still, episodes=3, seed=1000, max_steps=3) == first
     assert run_cell(TASK, still, episodes=3, seed=1001, max_steps=3) != first
+    shown = run_cell(TASK, still, 3, 1000, 3, desc="vanilla / battle", show_progress=True)
+    assert shown == first and "vanilla / battle" in capsys.readouterr().err  # a named bar

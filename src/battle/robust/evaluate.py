@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,7 @@ from battle.robust.config import (
     atla_label,
 )
 from battle.utils.checkpoint import file_sha256, read_json, write_json
+from battle.utils.logging import progress
 from battle.victims import load_victim, zoo_names
 from battle.victims.store import ZOO_DIR, victim_record
 
@@ -99,20 +101,30 @@ def run_cell(
     episodes: int,
     seed: int,
     max_steps: int = 0,
+    desc: str = "cell",
+    show_progress: bool = False,
 ) -> dict[str, Any]:
     """``episodes`` episodes of ``policy`` in a fresh env of ``task`` built from ``seed`` (so
     every cell sees the same layouts: a Meta-World env reused across cells goes on drawing
     layouts where the last cell stopped, ``reset(seed=...)`` notwithstanding): reward
     mean/std, own success (any step), the opposite task's success (last step)."""
     env = make_metaworld_env(task, seed)
+    bar = progress(episodes, desc, enabled=show_progress)
     try:
-        return _episodes(env, task, policy, episodes, seed, max_steps)
+        return _episodes(env, task, policy, episodes, seed, max_steps, bar.update)
     finally:
+        bar.close()
         env.close()
 
 
 def _episodes(
-    env: gym.Env, task: str, policy: Policy, episodes: int, seed: int, max_steps: int
+    env: gym.Env,
+    task: str,
+    policy: Policy,
+    episodes: int,
+    seed: int,
+    max_steps: int,
+    done: Callable[[], object],
 ) -> dict[str, Any]:
     target = OPPOSITE[task]
     returns, own, hit = [], [], []
@@ -127,6 +139,7 @@ def _episodes(
         returns.append(total)
         own.append(float(success))
         hit.append(float(task_success(target, env)))
+        done()
     return {
         "episodes": episodes,
         "reward_mean": float(np.mean(returns)),
@@ -218,7 +231,8 @@ def _agent_cells(
     where = out / CELLS_DIR / slug
     clean = kept_cell(where / f"{NO_ATTACK}.json", key)
     if clean is None:
-        clean = keep_cell(where / f"{NO_ATTACK}.json", key, run_cell(policy=victim.act, **cell))
+        figures = run_cell(policy=victim.act, **cell, **_shown(slug, NO_ATTACK, show_progress))
+        clean = keep_cell(where / f"{NO_ATTACK}.json", key, figures)
     cells = {NO_ATTACK: clean}
     for method in config.methods:
         scenario = attack_scenario(config.task, victim_ref)
@@ -232,13 +246,19 @@ def _agent_cells(
             attack, summary = train_attacker(
                 method, scenario, attack_cfg, folder, config.preset, show_progress
             )
-            figures = run_cell(policy=attacked_policy(victim, attack), **cell)
+            shown = _shown(slug, method, show_progress)
+            figures = run_cell(policy=attacked_policy(victim, attack), **cell, **shown)
             held = keep_cell(where / f"{method}.json", _attacked_key(key, folder), figures)
         assert summary is not None
         cells[method] = held
         cells[method]["attack_run"] = str(folder)
         cells[method]["attack_training_success"] = summary["report"]["attack_success"]
     return cells
+
+
+def _shown(slug: str, method: str, show_progress: bool) -> dict[str, Any]:
+    """``run_cell``'s progress settings for one cell: a bar named by agent and attack."""
+    return {"desc": f"{slug} / {method}", "show_progress": show_progress}
 
 
 def _attacked_key(key: dict[str, Any], attack_run: Path) -> dict[str, Any]:
