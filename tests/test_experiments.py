@@ -64,6 +64,27 @@ def test_tasks_are_checked_per_scenario() -> None:
         spec_from_dict(reacher)
 
 
+def test_a_spec_victim_replaces_each_scenarios_own(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    victims = Path(__file__).resolve().parents[1] / "benchmarks" / "victims"
+    mani = {**TINY, "scenarios": ["manipulation"], "tasks": ["drawer-open"]}
+    spec = spec_from_dict({**mani, "victim": str(victims / "sac300k-{task}-seed1")})
+    runs = expand(spec)
+    assert {r.victim for r in runs} == {str(victims / "sac300k-drawer-open-seed1")}
+    assert {r.victim for r in expand(spec_from_dict(mani))} == {""}  # the zoo's, as before
+    seen: list[Any] = []
+    monkeypatch.setattr(ex, "train_method", lambda m, scenario, *a: seen.append(scenario.victim))
+    ex.run_method(runs[0], tmp_path)
+    assert seen == [runs[0].victim]
+    with pytest.raises(BattleError, match="solves its own task in 42% of 50 episodes"):
+        spec_from_dict({**mani, "victim": str(victims / "sac300k-{task}-seed2")})
+    with pytest.raises(BattleError, match="must contain {task}: the spec has 2 tasks"):
+        spec_from_dict({**TINY, "tasks": ["door-unlock", "door-lock"], "victim": "door-unlock"})
+    with pytest.raises(BattleError, match="spec key 'victim' for task 'door-unlock'"):
+        spec_from_dict({**TINY, "victim": str(tmp_path / "nothing-{task}")})
+
+
 def test_scalar_grid_values() -> None:
     spec = spec_from_dict({**TINY, "seeds": 3, "eps": 0.2})
     assert spec.seeds == (3,) and spec.eps == (0.2,)

@@ -16,7 +16,7 @@ import traceback
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,8 @@ def run_method(run: RunSpec, run_dir: Path, progress: bool = False) -> None:
     from battle.envs import make_scenario
 
     scenario = make_scenario(run.scenario, run.task)
+    if run.victim:
+        scenario = replace(scenario, victim=run.victim)
     train_method(run.method, scenario, run.preset, run_settings(run), run_dir, progress)
 
 

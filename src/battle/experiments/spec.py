@@ -88,6 +88,9 @@ class SweepSpec:
     labels_by_task: dict[str, int] = field(default_factory=dict)
     """A label budget per task (TOML table ``[labels_by_task]``, ``task = budget``) instead of
     ``labels``: every task of the spec needs one (the paper's Figure 5 budgets)."""
+    victim: str = ""
+    """The victim of every run: a zoo name or victim folder, ``{task}`` replaced by each task
+    (e.g. ``benchmarks/victims/sac300k-{task}-seed1``); empty: each scenario's own (the zoo's)."""
     min_victim_success: float = 0.9
     """Least own-task success (any step, over its episodes) the model card of every
     scenario's victim must report; 0 turns the check off. A victim without a card passes."""
@@ -101,7 +104,7 @@ class SweepSpec:
             if not getattr(self, key):
                 raise BattleError(f"empty grid: spec key {key!r} has no values")
         _check_values("scenario", self.scenarios, tuple(available_scenarios()))
-        victims = _check_tasks(self.scenarios, self.tasks)
+        victims = _check_tasks(self.scenarios, self.tasks, self.victim)
         for method in self.methods:
             get_method(method)  # an unknown name lists the registered ones
         check_preset(self.preset)
@@ -161,15 +164,28 @@ class SweepSpec:
         """The main grid, then each ``[[also]]`` grid, each as a spec without ``also``."""
         return (replace(self, also=()), *(self.with_grid(g) for g in self.also))
 
+    def victim_of(self, task: str) -> str:
+        """The spec's victim for ``task`` ("": the scenario's own)."""
+        return self.victim.replace("{task}", task)
+
     def budget(self, task: str, labels: int) -> int:
         """The label budget of a run of ``task`` on the grid's budget ``labels``."""
         return self.labels_by_task.get(task, labels)
 
 
-def _check_tasks(scenarios: tuple[str, ...], tasks: tuple[str, ...]) -> dict[tuple[str, str], Any]:
-    """Every task must fit every scenario (the scenario's factory checks it; nothing runs).
+def _check_tasks(
+    scenarios: tuple[str, ...], tasks: tuple[str, ...], victim: str = ""
+) -> dict[tuple[str, str], Any]:
+    """Every task must fit every scenario (the scenario's factory checks it; nothing runs)
+    and a given ``victim`` (``{task}`` replaced) must resolve.
 
     Returns the victim reference of every (scenario, task)."""
+    if not isinstance(victim, str):
+        raise BattleError(f"spec key 'victim' must be a string, got {victim!r}")
+    if victim and len(tasks) > 1 and "{task}" not in victim:
+        raise BattleError(
+            f"spec key 'victim' {victim!r} must contain {{task}}: the spec has {len(tasks)} tasks"
+        )
     victims = {}
     for scenario in scenarios:
         for task in tasks:
@@ -177,6 +193,13 @@ def _check_tasks(scenarios: tuple[str, ...], tasks: tuple[str, ...]) -> dict[tup
                 victims[scenario, task] = make_scenario(scenario, task).victim
             except BattleError as exc:
                 raise BattleError(f"task {task!r} of scenario {scenario!r}: {exc}") from None
+            if victim:
+                ref = victim.replace("{task}", task)
+                try:
+                    resolve_victim(ref)
+                except BattleError as exc:
+                    raise BattleError(f"spec key 'victim' for task {task!r}: {exc}") from None
+                victims[scenario, task] = ref
     return victims
 
 
@@ -249,6 +272,8 @@ class RunSpec:
     """paper, cpu, demo or tiny."""
     oracle: bool
     """Learned methods use the true target reward (always False for random)."""
+    victim: str = ""
+    """The victim (zoo name or folder); empty: the scenario's own."""
 
     @property
     def name(self) -> str:
@@ -347,6 +372,7 @@ def _grid_runs(grid: SweepSpec, scenario: str, task: str) -> list[RunSpec]:
                             eps=float(eps),
                             preset=grid.preset,
                             oracle=grid.oracle and entry.oracle,
+                            victim=grid.victim_of(task),
                         )
                     )
     return runs
