@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -28,27 +29,50 @@ BENCH = Path(__file__).resolve().parent
 RESULTS = BENCH / "results"
 
 
+def committed() -> set[Path] | None:
+    """The files of ``benchmarks/`` git tracks (committed or staged); ``None`` outside a git
+    checkout, where every file on disk counts. A run still going (untracked) gives no record."""
+    try:
+        out = subprocess.run(
+            ["git", "ls-files", "-z", "--", "."],
+            cwd=BENCH,
+            capture_output=True,
+            check=True,
+            text=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return {(BENCH / name).resolve() for name in out.split("\0") if name}
+
+
 def flat_name(path: Path) -> str:
     return "__".join(path.relative_to(BENCH).parts)
 
 
-def find_run(eval_file: Path, figures_run: str) -> Path | None:
-    """The run folder an evaluation file belongs to: its own folder, or the one it names."""
-    if (eval_file.parent / "result.json").is_file():
+def find_run(eval_file: Path, figures_run: str, tracked: set[Path] | None) -> Path | None:
+    """The committed run folder an evaluation file belongs to: its own, or the one it names."""
+
+    def is_run(folder: Path) -> bool:
+        result = folder / "result.json"
+        return result.is_file() and (tracked is None or result.resolve() in tracked)
+
+    if is_run(eval_file.parent):
         return eval_file.parent
     name = Path(figures_run).name
     for candidate in (eval_file.parent / name, Path(figures_run)):
-        if (candidate / "result.json").is_file() and BENCH in candidate.resolve().parents:
+        if is_run(candidate) and BENCH in candidate.resolve().parents:
             return candidate
     return None
 
 
-def _once(files: list[Path]) -> list[Path]:
-    """``files`` without those reached again through a symlinked folder (a comparison that
-    links a run kept elsewhere): one record per real file, under its real path."""
+def _once(files: list[Path], tracked: set[Path] | None) -> list[Path]:
+    """The committed ``files`` without those reached again through a symlinked folder (a
+    comparison that links a run kept elsewhere): one record per real file, its real path."""
     seen: set[Path] = set()
     kept = []
     for f in sorted(files, key=lambda f: (f.resolve() != f.absolute(), str(f))):
+        if tracked is not None and f.resolve() not in tracked:
+            continue
         if f.resolve() not in seen:
             seen.add(f.resolve())
             kept.append(f)
@@ -59,18 +83,20 @@ def main() -> None:
     RESULTS.mkdir(exist_ok=True)
     for old in RESULTS.glob("*.json"):
         old.unlink()
-    found = _once([p for p in BENCH.rglob("result.json") if RESULTS not in p.parents])
+    tracked = committed()
+    found = _once([p for p in BENCH.rglob("result.json") if RESULTS not in p.parents], tracked)
     runs = [p.parent for p in found]
     for run in runs:
         shutil.copyfile(run / "result.json", RESULTS / f"{flat_name(run)}.json")
     evaluations = 0
-    for record_file in _once(list(BENCH.rglob("record-*.json"))):  # from battle eval --record
+    records = _once(list(BENCH.rglob("record-*.json")), tracked)  # from battle eval --record
+    for record_file in records:
         if RESULTS in record_file.parents or not (record_file.parent / "result.json").is_file():
             continue
         stem = record_file.stem.removeprefix("record-")
         shutil.copyfile(record_file, RESULTS / f"{flat_name(record_file.parent)}__{stem}.json")
         evaluations += 1
-    for eval_file in _once(list(BENCH.rglob("*eval30*.json"))):
+    for eval_file in _once(list(BENCH.rglob("*eval30*.json")), tracked):
         recorded = eval_file.parent / f"record-{eval_file.name}"
         if RESULTS in eval_file.parents or eval_file.name.startswith("record-"):
             continue
@@ -80,19 +106,19 @@ def main() -> None:
         figures = data.get("figures")
         if not isinstance(figures, dict) or "attack" not in figures:
             continue
-        run = find_run(eval_file, str(data.get("run_folder", "")))
-        if run is None:
+        owner = find_run(eval_file, str(data.get("run_folder", "")), tracked)
+        if owner is None:
             print(f"skipped {eval_file.relative_to(BENCH)}: its run folder is not committed")
             continue
         record = evaluation_record(
-            json.loads((run / "result.json").read_text()),
+            json.loads((owner / "result.json").read_text()),
             figures,
             figures.get("eval_seed"),
             figures.get("snapshot_step"),
             git_rev=str(data.get("git_revision", "unknown")),
         )
         record["evaluation_file"] = str(eval_file.relative_to(BENCH))
-        name = f"{flat_name(run)}__{eval_file.stem}.json"
+        name = f"{flat_name(owner)}__{eval_file.stem}.json"
         (RESULTS / name).write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
         evaluations += 1
     print(f"{len(runs)} run records and {evaluations} re-evaluation records in {RESULTS}")
