@@ -14,7 +14,7 @@ from battle.envs import (
     task_success,
 )
 from battle.envs.behaviours import FunctionBehaviour, check_goal, long_tail_tolerance, reach_reward
-from battle.envs.metaworld import scripted_expert
+from battle.envs.metaworld import OPPOSITE_HOLDS_AT_RESET, scripted_expert
 from battle.errors import BattleError
 
 
@@ -191,3 +191,11 @@ def test_non_finite_observation_is_a_clear_error() -> None:
     env.reset()
     with pytest.raises(BattleError, match="non-finite observation"):
         env.step(np.zeros(1))
+
+
+@pytest.mark.parametrize("task", sorted(OPPOSITE))
+def test_which_envs_start_in_their_opposites_success_state(task: str) -> None:
+    env = make_metaworld_env(task, seed=1000)
+    for ep in range(3):
+        env.reset(seed=1000 if ep == 0 else None)
+        assert task_success(OPPOSITE[task], env) == (task in OPPOSITE_HOLDS_AT_RESET)

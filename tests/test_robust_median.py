@@ -95,3 +95,10 @@ def test_cli_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert "has no robust_eval.json" in capsys.readouterr().err
     assert main(["robust", "median", "--evals", str(COMMITTED / "eval")]) != 0
     assert "give --out" in capsys.readouterr().err
+
+
+def test_the_target_column_is_blank_where_the_env_starts_in_the_target_state() -> None:
+    door = format_table(_result({"vanilla": 100}, task="door-lock")).splitlines()
+    faucet = format_table(_result({"vanilla": 100}, task="faucet-open")).splitlines()
+    assert door[-1] == "| door-lock | vanilla | - (0%) | - (0%) |"
+    assert faucet[-1] == "| faucet-open | vanilla | 50% (0%) | 50% (0%) |"

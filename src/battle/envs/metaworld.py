@@ -49,6 +49,13 @@ OPPOSITE: dict[str, str] = {
 }
 """Each task's opposite behaviour (same scene, same XML); :func:`register_opposite` adds pairs."""
 
+OPPOSITE_HOLDS_AT_RESET: frozenset[str] = frozenset(
+    {"door-lock", "door-unlock", "drawer-open", "window-open"}
+)
+"""Paper tasks whose env starts in its opposite's success state (the door-lock env's door starts
+unlocked, the drawer-open env's drawer closed): there the opposite's criterion is no behaviour.
+The opposite scenario is unaffected (it runs in the target task's own env)."""
+
 EPISODE_LENGTH = 500
 OBS_DIM = 39
 ACT_DIM = 4

@@ -31,7 +31,12 @@ import numpy as np
 
 from battle.attacks.base import attacked_policy
 from battle.attacks.registry import RunSettings
-from battle.envs.metaworld import OPPOSITE, make_metaworld_env, task_success
+from battle.envs.metaworld import (
+    OPPOSITE,
+    OPPOSITE_HOLDS_AT_RESET,
+    make_metaworld_env,
+    task_success,
+)
 from battle.errors import BattleError
 from battle.evaluation.evaluate import Policy
 from battle.robust.atla import AGENT_DIR, INTENTION_DIR
@@ -340,14 +345,18 @@ def format_table(result: dict[str, Any]) -> str:
     lines += [
         "",
         "Target-behaviour success (the opposite task's criterion at the last step) and, in "
-        "brackets, the agent's own task success (any step); the paper reports neither.",
+        "brackets, the agent's own task success (any step); the paper reports neither. - where "
+        "the agent's env starts in the target's success state (door-lock's door starts "
+        "unlocked), so the criterion there is no behaviour.",
         "",
         "| " + " | ".join(head2) + " |",
         "|" + "---|" * len(head2),
     ]
     for row in result["rows"]:
+        undefined = row["task"] in OPPOSITE_HOLDS_AT_RESET
         cells = [
-            f"{row['cells'][m]['target_success']:.0%} ({row['cells'][m]['success']:.0%})"
+            f"{'-' if undefined else format(row['cells'][m]['target_success'], '.0%')} "
+            f"({row['cells'][m]['success']:.0%})"
             for m in [*methods, NO_ATTACK]
         ]
         lines.append(f"| {row['task']} | {row['model']} | " + " | ".join(cells) + " |")
