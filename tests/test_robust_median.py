@@ -102,3 +102,5 @@ def test_the_target_column_is_blank_where_the_env_starts_in_the_target_state() -
     faucet = format_table(_result({"vanilla": 100}, task="faucet-open")).splitlines()
     assert door[-1] == "| door-lock | vanilla | - (0%) | - (0%) |"
     assert faucet[-1] == "| faucet-open | vanilla | 50% (0%) | 50% (0%) |"
+    assert "for door-lock: the agent's env starts" in "\n".join(door)
+    assert "env starts" not in "\n".join(faucet)

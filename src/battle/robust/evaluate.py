@@ -342,12 +342,17 @@ def format_table(result: dict[str, Any]) -> str:
             + " |"
         )
     head2 = ["Task", "Model", *cols, "No attack"]
+    undefined_tasks = sorted({r["task"] for r in result["rows"]} & OPPOSITE_HOLDS_AT_RESET)
+    note = (
+        f" - for {', '.join(undefined_tasks)}: the agent's env starts in the target's success "
+        "state, so the criterion there is no behaviour."
+        if undefined_tasks
+        else ""
+    )
     lines += [
         "",
         "Target-behaviour success (the opposite task's criterion at the last step) and, in "
-        "brackets, the agent's own task success (any step); the paper reports neither. - where "
-        "the agent's env starts in the target's success state (door-lock's door starts "
-        "unlocked), so the criterion there is no behaviour.",
+        "brackets, the agent's own task success (any step); the paper reports neither." + note,
         "",
         "| " + " | ".join(head2) + " |",
         "|" + "---|" * len(head2),

@@ -185,7 +185,7 @@ def train_dt(
         torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
         opt.step()
         sched.step()
-        losses.append(float(loss))
+        losses.append(loss.detach().item())
         bar.update()
         if len(losses) % 100 == 0:
             bar.set_postfix(loss=f"{np.mean(losses[-100:]):.4f}")
