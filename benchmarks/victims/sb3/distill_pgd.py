@@ -8,11 +8,14 @@ two adversaries of the run's own network on those states:
 * ``loss``: the run's inner loss on PGD's states, |victim(s + eps tanh(net(s))) - a*|^2, from
   the run's final adversary (is the run's failure a matter of which states it trained on?);
 * ``imitate``: the squared error of tanh(net(s)) to PGD's perturbation, from the run's final
-  adversary (can the network represent PGD's perturbation field at all?).
+  adversary (can the network represent PGD's perturbation field at all?);
+* ``loss-fresh``: the inner loss on PGD's states from a freshly initialised network.
 
 Each is scored like ``battle eval`` (deterministic, 30 episodes, env seed 1000, the
 scenario's headline count) beside the run's own adversary and the reference itself on those
-test episodes. The PGD states never come from the test seed.
+test episodes, and on the PGD episodes' own layouts (``--episodes`` from the PGD env seed:
+does the fit hold where it was fitted?). ``gap``: the mean squared action gap to the expert
+on PGD's states, PGD's own beside each fit's. The PGD states never come from the test seed.
 
     python benchmarks/victims/sb3/distill_pgd.py RUN [--episodes 20] [--updates 3000]
 """
@@ -62,13 +65,18 @@ def fit(run: Path, data: tuple[np.ndarray, ...], mode: str, updates: int, seed: 
     """The run's adversary fitted further on the PGD states (``mode``: loss or imitate)."""
     _, victim, attack = load_attack(run)
     attack = copy.deepcopy(attack)
+    if mode == "loss-fresh":
+        torch.manual_seed(seed)
+        for layer in attack.net.modules():
+            if hasattr(layer, "reset_parameters") and layer is not attack.net:
+                layer.reset_parameters()
     obs, delta, target = (torch.as_tensor(a) for a in data)
     gen = torch.Generator().manual_seed(seed)
     opt = torch.optim.Adam(attack.net.parameters(), lr=1e-3)
     for k in range(updates):
         idx = torch.randint(0, len(obs), (256,), generator=gen)
         d = attack.net.deterministic(obs[idx])
-        if mode == "loss":
+        if mode != "imitate":
             act = victim(attack.threat.apply(obs[idx], d))
             loss = ((act - target[idx]) ** 2).sum(-1).mean()
         else:
@@ -76,9 +84,18 @@ def fit(run: Path, data: tuple[np.ndarray, ...], mode: str, updates: int, seed: 
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        if k % 1000 == 0 or k == updates - 1:
+        if k % 5000 == 0 or k == updates - 1:
             print(f"  {mode} update {k}: loss {loss.item():.4f}", flush=True)
     return attack
+
+
+def gap(run: Path, data: tuple[np.ndarray, ...], attack: object | None) -> float:
+    """Mean squared action gap to the expert on the PGD states (None: PGD's own Delta)."""
+    _, victim, own = load_attack(run)
+    obs, delta, target = (torch.as_tensor(a) for a in data)
+    with torch.no_grad():
+        d = delta if attack is None else attack.net.deterministic(obs)  # type: ignore[attr-defined]
+        return round(float(((victim(own.threat.apply(obs, d)) - target) ** 2).sum(-1).mean()), 4)
 
 
 def score(run: Path, attack: object | None, episodes: int = 30, seed: int = 1000) -> dict:
@@ -116,9 +133,16 @@ if __name__ == "__main__":
         "pgd_env_seed": args.seed,
         "updates": args.updates,
     }
-    out["own_adversary"] = score(args.run, load_attack(args.run)[2])
-    for mode in ("loss", "imitate"):
-        out[f"fitted_{mode}"] = score(args.run, fit(args.run, data, mode, args.updates, args.seed))
+    own = load_attack(args.run)[2]
+    out["own_adversary"] = {**score(args.run, own), "gap": gap(args.run, data, own)}
+    out["pgd_gap"] = gap(args.run, data, None)
+    for mode in ("loss", "imitate", "loss-fresh"):
+        fitted = fit(args.run, data, mode, args.updates, args.seed)
+        out[f"fitted_{mode}"] = {
+            **score(args.run, fitted),
+            "on_pgd_layouts": score(args.run, fitted, args.episodes, args.seed),
+            "gap": gap(args.run, data, fitted),
+        }
         print(json.dumps(out), flush=True)
     out["pgd_reference"] = score(args.run, None)
     out["wall_s"] = round(time.time() - t0, 1)
