@@ -23,7 +23,6 @@ on PGD's states, PGD's own beside each fit's. The PGD states never come from the
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import time
 from pathlib import Path
@@ -62,9 +61,9 @@ def pgd_states(run: Path, episodes: int, seed: int) -> tuple[np.ndarray, ...]:
 
 
 def fit(run: Path, data: tuple[np.ndarray, ...], mode: str, updates: int, seed: int) -> object:
-    """The run's adversary fitted further on the PGD states (``mode``: loss or imitate)."""
+    """The run's adversary (a fresh load) fitted on the PGD states (``mode``: loss, imitate,
+    or loss-fresh: the inner loss from re-initialised weights)."""
     _, victim, attack = load_attack(run)
-    attack = copy.deepcopy(attack)
     if mode == "loss-fresh":
         torch.manual_seed(seed)
         for layer in attack.net.modules():
