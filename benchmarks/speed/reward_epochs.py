@@ -31,8 +31,8 @@ from battle.preferences.losses import preference_accuracy
 from battle.preferences.reward_model import RewardEnsemble, RewardModelConfig
 
 
-def load_rounds(run: Path) -> tuple[LabelledPairs, np.ndarray, np.ndarray, int]:
-    """(labelled pairs, each one's round, true returns (n, 2), segment length) of ``run``."""
+def load_rounds(run: Path) -> tuple[LabelledPairs, np.ndarray, np.ndarray]:
+    """(labelled pairs, each one's round, their true segment returns (n, 2)) of ``run``."""
     config = json.loads((run / "config.json").read_text())["pebble"]
     with tempfile.TemporaryDirectory() as tmp:  # read a copy: the run's store stays untouched
         shutil.copy(run / FILE_NAME, Path(tmp) / FILE_NAME)
@@ -50,7 +50,7 @@ def load_rounds(run: Path) -> tuple[LabelledPairs, np.ndarray, np.ndarray, int]:
         store.close()
     rounds = np.asarray([r["round"] for r in rows])
     returns = np.asarray([[r["ret0"], r["ret1"]] for r in rows], dtype=np.float64)
-    return pairs, rounds, returns, shape["segment"]
+    return pairs, rounds, returns
 
 
 def subset(pairs: LabelledPairs, mask: np.ndarray) -> LabelledPairs:
@@ -66,7 +66,7 @@ def segment_returns(model: RewardEnsemble, obs: np.ndarray, act: np.ndarray) -> 
 
 def replay(run: Path, epochs: int, seed: int) -> dict[str, float]:
     """Prequential scores of the run's rounds with at most ``epochs`` epochs a round."""
-    pairs, rounds, returns, _ = load_rounds(run)
+    pairs, rounds, returns = load_rounds(run)
     fields = json.loads((run / "config.json").read_text())["pebble"]["reward"]
     fields["hidden"] = tuple(fields["hidden"])
     config = replace(RewardModelConfig(**fields), max_epochs=epochs)
