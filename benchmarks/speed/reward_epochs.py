@@ -9,7 +9,7 @@ ones the store keeps. Prints one line per ``E``: mean prequential accuracy and c
 rounds 2.., over the last half of the rounds, and the training seconds. Run with
 ``OMP_NUM_THREADS=1``.
 
-    python benchmarks/speed/reward_epochs.py RUN [--epochs 3,10,30] [--seed 0]
+    python benchmarks/speed/reward_epochs.py RUN [--epochs 3,10,30] [--seed 0] [--batch B --lr LR]
 """
 
 from __future__ import annotations
@@ -64,12 +64,14 @@ def segment_returns(model: RewardEnsemble, obs: np.ndarray, act: np.ndarray) -> 
     return rewards.sum(-1).mean(0)
 
 
-def replay(run: Path, epochs: int, seed: int) -> dict[str, float]:
-    """Prequential scores of the run's rounds with at most ``epochs`` epochs a round."""
+def replay(run: Path, epochs: int, seed: int, batch: int = 0, lr: float = 0.0) -> dict[str, float]:
+    """Prequential scores of the run's rounds with at most ``epochs`` epochs a round (and
+    minibatches of ``batch`` pairs at learning rate ``lr``; 0: the run's own)."""
     pairs, rounds, returns = load_rounds(run)
     fields = json.loads((run / "config.json").read_text())["pebble"]["reward"]
     fields["hidden"] = tuple(fields["hidden"])
     config = replace(RewardModelConfig(**fields), max_epochs=epochs)
+    config = replace(config, batch_size=batch or config.batch_size, lr=lr or config.lr)
     gen = torch.Generator().manual_seed(seed)
     model = RewardEnsemble(
         pairs.obs0.shape[-1], pairs.act0.shape[-1], config, torch.device("cpu"), gen
@@ -93,6 +95,8 @@ def replay(run: Path, epochs: int, seed: int) -> dict[str, float]:
     half = len(acc) // 2
     return {
         "epochs": epochs,
+        "batch": config.batch_size,
+        "lr": config.lr,
         "rounds": len(acc) + 1,
         "accuracy": float(np.mean(acc)),
         "accuracy_last_half": float(np.mean(acc[half:])),
@@ -107,10 +111,12 @@ def main() -> None:
     parser.add_argument("run", type=Path)
     parser.add_argument("--epochs", default="3,10,30")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--batch", type=int, default=0, help="minibatch (0: the run's)")
+    parser.add_argument("--lr", type=float, default=0.0, help="learning rate (0: the run's)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     for e in (int(x) for x in args.epochs.split(",")):
-        print(json.dumps(replay(args.run, e, args.seed)), flush=True)
+        print(json.dumps(replay(args.run, e, args.seed, args.batch, args.lr)), flush=True)
 
 
 if __name__ == "__main__":
